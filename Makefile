@@ -1,0 +1,30 @@
+# Two commands for a fresh machine with python3 (>= 3.11) and make:
+#   make reproduce   set up .venv on first use, install zspuffin, run the main job
+#   make test        same set-up, then the test suite
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+OUT ?= out
+
+.PHONY: reproduce test bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "zspuffin needs Python >= 3.11")'
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+reproduce: $(STAMP)
+	$(BIN)/zspuffin run drop --out $(OUT)/drop
+	$(BIN)/zspuffin run release-submerged --out $(OUT)/release-submerged
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_passive.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -1,0 +1,37 @@
+"""zspuffin: simulator and control toolkit for unmanned aerial-aquatic vehicles.
+
+Importing the package turns on float64 in JAX (simulation runs are float64 by default;
+batches may opt into float32) and JAX's persistent compilation cache in
+``$ZSPUFFIN_CACHE_DIR`` (default ``~/.cache/zspuffin/jax``; set it to an empty string
+to turn the cache off).
+"""
+
+import os as _os
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+
+def _enable_compilation_cache():
+    path = _os.environ.get("ZSPUFFIN_CACHE_DIR", _os.path.join(_os.path.expanduser("~"), ".cache", "zspuffin", "jax"))
+    if not path or _jax.config.jax_compilation_cache_dir:
+        return
+    _jax.config.update("jax_compilation_cache_dir", path)
+    _jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    _jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+_enable_compilation_cache()
+
+from .environment import jonswap_sea, make_environment, regular_wave  # noqa: E402
+from .frames import euler_from_quat, quat_from_euler  # noqa: E402
+from .params import VehicleFileError, load_vehicle  # noqa: E402
+from .sim import Hold, Trajectory, rollout  # noqa: E402
+from .types import Controls, Environment, State, VehicleParams, zero_controls  # noqa: E402
+
+__all__ = [
+    "Controls", "Environment", "Hold", "State", "Trajectory", "VehicleFileError", "VehicleParams",
+    "euler_from_quat", "jonswap_sea", "load_vehicle", "make_environment", "quat_from_euler",
+    "regular_wave", "rollout", "zero_controls",
+]

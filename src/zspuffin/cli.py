@@ -1,0 +1,69 @@
+"""Command line: ``zspuffin run SCENARIO ...`` and ``zspuffin scenarios``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+EXIT_RUN_FAILED = 3
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog="zspuffin", description="Simulator of the ZS-Puffin aerial-aquatic vehicle.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a scenario and write its outputs",
+                         description="Run a named scenario; writes trajectory.csv, summary.json and PNG plots to --out.")
+    run.add_argument("scenario", help="scenario name (see `zspuffin scenarios`)")
+    run.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the scenario's)")
+    run.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="overrides",
+                     help="override a parameter: a vehicle-file path (mass.battery.mass=0.25), env.* (env.rho_water=1025, "
+                          "env.waves.kind=jonswap, env.waves.hs=0.2) or sim.* (sim.sim_dt=0.0005); repeatable")
+    run.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle TOML file (default: the built-in ZS-Puffin)")
+    run.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    run.add_argument("--json", default=None, metavar="FILE", help="also write the JSON summary to FILE")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
+    sub.add_parser("scenarios", help="list the scenarios", description="List the named scenarios with a one-line description.")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from . import scenarios
+
+    if args.command == "scenarios":
+        width = max(len(n) for n in scenarios.SCENARIOS)
+        for name, sc in scenarios.SCENARIOS.items():
+            print(f"{name:<{width}}  {sc.description}")
+        return 0
+
+    from .output import write_outputs
+    from .params import VehicleFileError
+    from .runner import ConfigError, run_scenario
+
+    try:
+        res = run_scenario(args.scenario, duration=args.duration, vehicle=args.vehicle,
+                           overrides=args.overrides, progress=not args.quiet)
+    except (ConfigError, VehicleFileError) as e:
+        print(f"zspuffin: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out)
+    summ = write_outputs(res, out, Path(args.json) if args.json else None, plots=not args.no_plots)
+    if not args.quiet:
+        fs = summ["final_state"]
+        print(f"{res.scenario}: {summ['status']} after {summ['sim_time_s']:.2f} s simulated in {summ['wall_time_s']:.2f} s")
+        print(f"  final position {fs['position_m']} m, ZXY attitude {[round(a, 2) for a in fs['euler_zxy_deg']]} deg")
+        for k, v in summ["metrics"].items():
+            print(f"  {k}: {v}")
+        print(f"  outputs in {out}/")
+    if res.status != 0:
+        print(f"zspuffin: run failed: {summ['status']} at t = {res.fail_time:.3f} s; "
+              f"the trajectory up to the last healthy state is in {out}/trajectory.csv", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,239 @@
+"""The vehicle derivative: rigid body with added mass, summed wrenches, kinematics.
+
+Equations of motion (Fossen 2011, eqs. 6.2, 6.43, 10.1, with NOTES.md item 1 resolved):
+
+    (M_RB + M_A) nu_dot = tau - C_RB(nu) nu - C_A(nu_r) nu_r - M_A [omega x v_c ; 0]
+
+with nu = [v_b; omega_b] about the CG, nu_r = nu - [v_c; 0] relative to a uniform current,
+M_A the added-mass matrix of the wetted parts (each element scaled by its wetted fraction),
+C_RB nu = [omega x m v; omega x J omega] and C_A(nu_r) nu_r = [omega x p1; omega x p2 + v_r x p1]
+with [p1; p2] = M_A nu_r (this contains the Munk moment v_r x p1). tau sums one wrench per
+physical effect: gravity, buoyancy, fuselage fluid force, hull damping, wing-strip drag.
+
+The mass matrix is solved each evaluation (Gauss-Jordan, unrolled for 6x6; it is symmetric
+positive definite). The time derivative of M_A as elements cross the surface is left out
+(no slamming impulse); see docs/model.md.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from . import environment as envm
+from .frames import R_from_quat, cross, matTvec, matvec, quat_derivative, rotate_about_axis
+from .types import Controls, Environment, State, VehicleParams, pytree
+
+EPS_SPEED = 1e-6  # m/s, regularises directions of zero relative velocity
+
+
+@pytree
+class WingGeometry:
+    """Wing-strip geometry for given wing angles (fixed while the controls are held)."""
+
+    center_b: jnp.ndarray  # (S, 3) m, strip mid-chord relative to the CG
+    chord_b: jnp.ndarray  # (S, 3) unit chord direction (towards the leading edge)
+    normal_b: jnp.ndarray  # (S, 3) unit strip normal
+    added_mass_b: jnp.ndarray  # (S, 36) kg.., fully wetted 6x6 added mass of each strip, flattened
+
+
+def wing_geometry(p: VehicleParams, controls: Controls) -> WingGeometry:
+    w = p.wings
+    angle = jnp.concatenate([controls.wing_angle_rad, jnp.zeros((1,), controls.wing_angle_rad.dtype)])[w.part]
+    center = w.hinge_b + rotate_about_axis(w.center0_b - w.hinge_b, w.hinge_axis_b, angle)
+    chord = rotate_about_axis(w.chord_axis0_b, w.hinge_axis_b, angle)
+    normal = rotate_about_axis(w.normal_axis0_b, w.hinge_axis_b, angle)
+    # flat plate: m_n along the normal at mid-chord, I_p about the spanwise axis through it
+    g = jnp.concatenate([normal, cross(center, normal)], -1)  # (S, 6)
+    e = jnp.concatenate([jnp.zeros_like(w.span_axis_b), w.span_axis_b], -1)
+    am = (w.added_mass_normal[:, None, None] * g[:, :, None] * g[:, None, :]
+          + w.added_inertia_pitch[:, None, None] * e[:, :, None] * e[:, None, :])
+    return WingGeometry(center, chord, normal, am.reshape(am.shape[0], 36))
+
+
+@pytree
+class Immersion:
+    """Where the hull and the wing strips are relative to the surface."""
+
+    cell_fraction: jnp.ndarray  # (N,) wetted fraction of each hull cell
+    strip_fraction: jnp.ndarray  # (S,) wetted fraction of each wing strip
+    submerged_volume: jnp.ndarray  # m^3
+    buoyancy_moment_arm_b: jnp.ndarray  # (3,) m^4: sum of submerged volume x position (body)
+    hull_fraction: jnp.ndarray  # volume-weighted wetted fraction of the whole vehicle
+    primitive_fraction: jnp.ndarray  # (P,) volume-weighted wetted fraction of each hull primitive
+
+
+def _dot3(a, b):
+    """Row-wise a . b for (n, 3) and (3,): elementwise, so that XLA fuses it with its users."""
+    return a[..., 0] * b[0] + a[..., 1] * b[1] + a[..., 2] * b[2]
+
+
+def _fractions(env, pos, R, center_b, extent, t):
+    z = pos[2] + _dot3(center_b, R[2])
+    if env.waves.amplitude.shape[0] == 0:  # static: calm water, eta = 0
+        eta = jnp.zeros_like(z)
+    else:
+        x = pos[0] + _dot3(center_b, R[0])
+        y = pos[1] + _dot3(center_b, R[1])
+        eta = envm.surface_elevation(env, x, y, t)
+    return envm.wetted_fraction(z, eta, extent)
+
+
+def immersion(p: VehicleParams, env: Environment, state: State, wg: WingGeometry, t, R=None) -> Immersion:
+    R = R_from_quat(state.quat_be) if R is None else R
+    ez_b = R[2]  # inertial up, seen in body axes
+    hull, w = p.hull, p.wings
+    f_cell = _fractions(env, state.position_e, R, hull.center_b, _dot3(hull.size, jnp.abs(ez_b)), t)
+    extent = (w.chord * jnp.abs(_dot3(wg.chord_b, ez_b)) + w.span * jnp.abs(_dot3(w.span_axis_b, ez_b))
+              + w.thickness_eq * jnp.abs(_dot3(wg.normal_b, ez_b)))
+    f_strip = _fractions(env, state.position_e, R, wg.center_b, extent, t)
+    v_cell = f_cell * hull.volume
+    v_strip = f_strip * w.volume
+    vol = jnp.sum(v_cell) + jnp.sum(v_strip)
+    arm = jnp.sum(v_cell[:, None] * hull.center_b, 0) + jnp.sum(v_strip[:, None] * wg.center_b, 0)
+    total = jnp.sum(hull.volume) + jnp.sum(w.volume)
+    f_prim = jnp.sum(f_cell[:, None] * hull.primitive_share, 0)
+    return Immersion(f_cell, f_strip, vol, arm, vol / total, f_prim)
+
+
+def added_mass_matrix(p: VehicleParams, env: Environment, wg: WingGeometry, im: Immersion):
+    """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted parts."""
+    scale = env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
+    strips = jnp.sum(im.strip_fraction[:, None] * wg.added_mass_b, 0).reshape(6, 6)
+    hull = jnp.sum(im.primitive_fraction[:, None, None] * p.hull_added_mass, 0)
+    return scale * (strips + hull)
+
+
+def rigid_body_mass_matrix(p: VehicleParams):
+    z = jnp.zeros((3, 3), p.inertia_b.dtype)
+    return jnp.block([[p.mass * jnp.eye(3, dtype=p.inertia_b.dtype), z], [z, p.inertia_b]])
+
+
+def solve_spd(M, b):
+    """Solve M x = b for a small symmetric positive definite M (Gauss-Jordan, no pivoting).
+
+    Unrolled row operations fuse into a handful of XLA kernels; far cheaper here than a
+    LAPACK call on a 6x6 system, and they vectorize over a vmapped batch.
+    """
+    A = jnp.concatenate([M, b[:, None]], axis=1)
+    n = M.shape[0]
+    for k in range(n):
+        row = A[k] / A[k, k]
+        A = A - A[:, k:k + 1] * row[None, :]
+        A = A.at[k].set(row)
+    return A[:, n]
+
+
+def body_fluid_wrench(p: VehicleParams, rho, v_r, omega):
+    """Fuselage force and moment (paper Eq. F_f, M_f) from aircraft-convention coefficients.
+
+    The coefficients follow Etkin's convention (y right, z down, C_m positive nose-up); here
+    y is left and z up, so the pitching and yawing moments and side force change sign. Drag
+    is along -v_r and lift along (v_r x y_b), perpendicular to v_r, for every alpha and beta.
+    """
+    a = p.aero
+    u, v, w = v_r[0], v_r[1], v_r[2]
+    V2 = u * u + v * v + w * w
+    V = jnp.sqrt(V2 + EPS_SPEED**2)
+    half_rho_s = 0.5 * rho * a.s_ref
+    # drag: cd0 plus cross-flow drag, growing with sin^2 of the total incidence
+    cd_v = a.cd0 * V + a.cd_cross * (v * v + w * w) / V
+    drag = -half_rho_s * cd_v * v_r
+    # lift: C_L = cl_alpha sin(a) cos(a) cos^2(b) -> |L| = q S cl_alpha (-w u) / V^2
+    xz = jnp.sqrt(u * u + w * w + EPS_SPEED**2)
+    lift = half_rho_s * a.cl_alpha * (-w * u) / xz * jnp.stack([-w, jnp.zeros_like(u), u])
+    side = half_rho_s * a.cy_beta * V * v * jnp.stack([jnp.zeros_like(u), jnp.ones_like(u), jnp.zeros_like(u)])
+    c = a.c_ref
+    static = half_rho_s * c * jnp.stack([-a.cl_beta * V * v, a.cm_alpha * w * u, a.cn_beta * V * v])
+    rate = 0.5 * half_rho_s * c * c * V * jnp.stack([a.cl_p * omega[0], a.cm_q * omega[1], a.cn_r * omega[2]])
+    return drag + lift + side, static + rate
+
+
+def derivative(p: VehicleParams, env: Environment, state: State, controls: Controls, t) -> State:
+    """d(state)/dt: a pure function of (params, environment, state, controls, time)."""
+    return derivative_held(p, env, state, wing_geometry(p, controls), t)
+
+
+def derivative_held(p: VehicleParams, env: Environment, state: State, wg: WingGeometry, t) -> State:
+    """The derivative with the control-dependent geometry computed once per control step."""
+    R = R_from_quat(state.quat_be)
+    ez_b = R[2]
+    v, om = state.velocity_b, state.omega_b
+    g = env.gravity
+    im = immersion(p, env, state, wg, t, R)
+
+    # ---- fluid velocities seen by the body (uniform wind and current; wave orbital at strips)
+    current_b = matTvec(R, env.current_e)
+    wind_b = matTvec(R, env.wind_e)
+    fbar = im.hull_fraction
+    v_fluid_cg = wind_b + fbar * (current_b - wind_b)
+    rho_cg = envm.blend_density(env, fbar)
+
+    # ---- gravity and buoyancy (buoyancy at the centre of the submerged volume)
+    f_grav = -p.mass * g * ez_b
+    f_buoy = env.rho_water * g * im.submerged_volume * ez_b
+    m_buoy = env.rho_water * g * cross(im.buoyancy_moment_arm_b, ez_b)
+
+    # ---- fuselage force coefficients (both media, blended density) and water damping
+    v_r = v - v_fluid_cg
+    f_body, m_body = body_fluid_wrench(p, rho_cg, v_r, om)
+    nu_rw = jnp.concatenate([v - current_b, om])
+    d = p.damping
+    damp = -fbar * (d.linear + d.quadratic * jnp.abs(nu_rw)) * nu_rw
+
+    # ---- wing strips: simple normal and skin-friction drag in their local medium
+    w = p.wings
+    fs = im.strip_fraction[:, None]
+    v_water_b = current_b
+    if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
+        strip_p_e = state.position_e + matvec(R, wg.center_b)
+        v_water_b = current_b + matTvec(R, envm.orbital_velocity(env, strip_p_e, t))
+    v_fluid_s = wind_b + fs * (v_water_b - wind_b)
+    v_strip = v + cross(om, wg.center_b) - v_fluid_s
+    vn = jnp.sum(v_strip * wg.normal_b, -1)
+    vc = jnp.sum(v_strip * wg.chord_b, -1)
+    rho_s = envm.blend_density(env, im.strip_fraction)
+    area = w.chord * w.span
+    f_strip = -0.5 * (rho_s * area)[:, None] * (
+        (w.cd_normal * vn * jnp.abs(vn))[:, None] * wg.normal_b
+        + (w.cf_chord * vc * jnp.abs(vc))[:, None] * wg.chord_b)
+    f_wing = jnp.sum(f_strip, 0)
+    m_wing = jnp.sum(cross(wg.center_b, f_strip), 0)
+
+    tau = (jnp.concatenate([f_grav + f_buoy + f_body + f_wing, m_buoy + m_body + m_wing]) + damp)
+
+    # ---- mass matrix, Coriolis-centripetal terms
+    M_A = added_mass_matrix(p, env, wg, im)
+    nu_r = jnp.concatenate([v - current_b, om])
+    pa = jnp.sum(M_A * nu_r, -1)
+    pa1, pa2 = pa[:3], pa[3:]
+    c_rb = jnp.concatenate([cross(om, p.mass * v), cross(om, matvec(p.inertia_b, om))])
+    c_a = jnp.concatenate([cross(om, pa1), cross(om, pa2) + cross(nu_r[:3], pa1)])
+    # current constant in E: d/dt(v_c in body) = -omega x v_c, so M_A nu_r_dot adds this term
+    dcur = jnp.sum(M_A[:, :3] * cross(om, current_b), -1)
+    nu_dot = solve_spd(rigid_body_mass_matrix(p) + M_A, tau - c_rb - c_a - dcur)
+
+    return State(
+        position_e=matvec(R, v),
+        quat_be=quat_derivative(state.quat_be, om),
+        velocity_b=nu_dot[:3],
+        omega_b=nu_dot[3:],
+    )
+
+
+def energy(p: VehicleParams, env: Environment, state: State, controls: Controls, t=0.0):
+    """Kinetic energy 1/2 nu^T (M_RB + M_A) nu (still water) plus gravity potential."""
+    wg = wing_geometry(p, controls)
+    M = rigid_body_mass_matrix(p) + added_mass_matrix(p, env, wg, immersion(p, env, state, wg, t))
+    nu = jnp.concatenate([state.velocity_b, state.omega_b])
+    return 0.5 * nu @ M @ nu + p.mass * env.gravity * state.position_e[2]
+
+
+def momentum_e(p: VehicleParams, env: Environment, state: State, controls: Controls, t=0.0):
+    """Linear and angular impulse (body + fluid) in the inertial frame, about the origin."""
+    R = R_from_quat(state.quat_be)
+    wg = wing_geometry(p, controls)
+    M = rigid_body_mass_matrix(p) + added_mass_matrix(p, env, wg, immersion(p, env, state, wg, t, R))
+    h = M @ jnp.concatenate([state.velocity_b, state.omega_b])
+    lin_e = matvec(R, h[:3])
+    ang_e = matvec(R, h[3:]) + cross(state.position_e, lin_e)
+    return lin_e, ang_e

@@ -1,0 +1,472 @@
+"""Vehicle files: loading, validation and conversion into the typed parameter pytree.
+
+A vehicle file is TOML. Every parameter is an inline table ``{value, unit, source[, note]}``
+with ``source`` one of ``paper``, ``datasheet`` or ``estimate``. Loading checks every key,
+type, unit and physical constraint and raises :class:`VehicleFileError` naming the file, the
+field and the reason; nothing inside JAX ever sees a broken file.
+
+Geometry is given in the file's datum frame (x forward, y left, z up) and moved to the body
+frame (origin at the CG computed from the mass breakdown).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import jax.numpy as jnp
+
+from .types import BodyAero, HullCells, HydroDamping, VehicleParams, WingStrips
+
+SOURCES = ("paper", "datasheet", "estimate")
+WING_PARTS = {"W1": 0, "W2": 1, "W3": 2, "fixed": 3}
+NACA4_AREA_FACTOR = 0.6851  # section area of a NACA 4-digit profile = 0.6851 * t * c
+
+
+class VehicleFileError(ValueError):
+    """A vehicle file (or an override of it) is broken; the message names file, field, reason."""
+
+    def __init__(self, file: str, field: str, reason: str):
+        self.file, self.field, self.reason = file, field, reason
+        super().__init__(f"{file}: {field}: {reason}")
+
+
+def default_vehicle_path() -> Path:
+    return Path(str(resources.files("zspuffin") / "vehicles" / "zs_puffin.toml"))
+
+
+# --------------------------------------------------------------------------- raw access
+class _Section:
+    """A TOML table being read: tracks the keys used so that unknown keys are reported."""
+
+    def __init__(self, file: str, path: str, table: Any):
+        self.file, self.path = file, path
+        if not isinstance(table, dict):
+            self.fail(path, "expected a table")
+        self.table = table
+        self.used: set[str] = set()
+
+    def fail(self, field, reason):
+        raise VehicleFileError(self.file, field, reason)
+
+    def _field(self, key):
+        return f"{self.path}.{key}" if self.path else key
+
+    def _take(self, key):
+        if key not in self.table:
+            self.fail(self._field(key), "missing")
+        self.used.add(key)
+        return self.table[key]
+
+    def sub(self, key) -> "_Section":
+        return _Section(self.file, self._field(key), self._take(key))
+
+    def subsections(self):
+        for key in self.table:
+            if isinstance(self.table[key], dict) and "value" not in self.table[key]:
+                yield key, self.sub(key)
+
+    def string(self, key, choices=None) -> str:
+        v = self._take(key)
+        if not isinstance(v, str):
+            self.fail(self._field(key), f"expected a string, got {type(v).__name__}")
+        if choices is not None and v not in choices:
+            self.fail(self._field(key), f"unknown value {v!r}; expected one of {', '.join(choices)}")
+        return v
+
+    def param(self, key, unit: str, shape=(), *, integer=False, minimum=None, exclusive_min=False,
+              maximum=None, required=True, default=None):
+        """Read ``{value, unit, source}`` and return its value as a float array (or int)."""
+        field = self._field(key)
+        if key not in self.table and not required:
+            return default
+        entry = self._take(key)
+        if not isinstance(entry, dict):
+            self.fail(field, "expected an inline table {value, unit, source}")
+        unknown = set(entry) - {"value", "unit", "source", "note"}
+        if unknown:
+            self.fail(field, f"unknown key(s) {', '.join(sorted(unknown))}")
+        for k in ("value", "unit", "source"):
+            if k not in entry:
+                self.fail(field, f"missing '{k}'")
+        if entry["unit"] != unit:
+            self.fail(field, f"unit {entry['unit']!r} where {unit!r} is expected")
+        if entry["source"] not in SOURCES:
+            self.fail(field, f"source {entry['source']!r}; expected one of {', '.join(SOURCES)}")
+        value = entry["value"]
+        if integer:
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(field, f"expected an integer, got {value!r}")
+            arr = np.asarray(value)
+        else:
+            try:
+                if _has_non_number(value):
+                    raise TypeError
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                self.fail(field, f"expected {_shape_words(shape)}, got {value!r}")
+        if arr.shape != tuple(shape):
+            self.fail(field, f"expected {_shape_words(shape)}, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            self.fail(field, "value is not finite")
+        if minimum is not None:
+            bad = arr <= minimum if exclusive_min else arr < minimum
+            if np.any(bad):
+                rel = ">" if exclusive_min else ">="
+                self.fail(field, f"must be {rel} {minimum}, got {value!r}")
+        if maximum is not None and np.any(arr > maximum):
+            self.fail(field, f"must be <= {maximum}, got {value!r}")
+        return int(arr) if integer else arr
+
+    def done(self):
+        unknown = [k for k in self.table if k not in self.used]
+        if unknown:
+            self.fail(self._field(unknown[0]), "unknown key")
+
+
+def _has_non_number(v):
+    if isinstance(v, bool):
+        return True
+    if isinstance(v, list):
+        return any(_has_non_number(x) for x in v)
+    return not isinstance(v, (int, float))
+
+
+def _shape_words(shape):
+    if shape == ():
+        return "a number"
+    return "an array of shape " + "x".join(str(s) for s in shape)
+
+
+# --------------------------------------------------------------------------- overrides
+def parse_override(text: str):
+    """'path.to.param=value' -> (path, python value). Value is TOML-parsed (numbers, lists)."""
+    if "=" not in text:
+        raise ValueError(f"--set {text!r}: expected path.to.param=value")
+    path, _, raw = text.partition("=")
+    path = path.strip()
+    if not path or any(not p for p in path.split(".")):
+        raise ValueError(f"--set {text!r}: malformed path {path!r}")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def apply_overrides(raw: dict, overrides: dict[str, Any], file: str) -> dict:
+    """Replace the ``value`` of parameters given by dotted paths; unknown paths are errors."""
+    raw = copy.deepcopy(raw)
+    for path, value in overrides.items():
+        node = raw
+        parts = path.split(".")
+        for i, p in enumerate(parts):
+            if not isinstance(node, dict) or p not in node:
+                raise VehicleFileError(file, path, f"no such parameter (no '{p}' under '{'.'.join(parts[:i]) or 'top level'}')")
+            if i == len(parts) - 1:
+                if isinstance(node[p], dict) and "value" in node[p]:
+                    node[p]["value"] = value
+                elif isinstance(node[p], dict):
+                    raise VehicleFileError(file, path, "is a section, not a parameter")
+                else:
+                    node[p] = value
+            else:
+                node = node[p]
+    return raw
+
+
+# --------------------------------------------------------------------------- loading
+def load_vehicle(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> VehicleParams:
+    """Load, validate and convert a vehicle file (default: the shipped ZS-Puffin)."""
+    path = Path(path) if path is not None else default_vehicle_path()
+    file = str(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise VehicleFileError(file, "(file)", f"cannot be read: {e.strerror or e}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise VehicleFileError(file, "(syntax)", f"not valid TOML: {e}") from None
+    if overrides:
+        raw = apply_overrides(raw, overrides, file)
+    return vehicle_from_dict(raw, file)
+
+
+def read_vehicle_toml(path: str | Path | None = None) -> dict:
+    path = Path(path) if path is not None else default_vehicle_path()
+    return tomllib.loads(path.read_text())
+
+
+def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
+    top = _Section(file, "", raw)
+    meta = top.sub("meta")
+    name = meta.string("name")
+    meta.string("description")
+    for key, unit in (("reference_mass", "kg"), ("wingspan", "m"), ("length", "m"), ("height", "m"), ("wing_area", "m^2")):
+        meta.param(key, unit, minimum=0.0, exclusive_min=True, required=False)
+    meta.done()
+
+    mass, cg, inertia = _mass_properties(top.sub("mass"))
+    hull_sec = top.sub("hull")
+    cells, primitives = _hull_cells(hull_sec, cg)
+    hull_sec.done()
+    am = top.sub("added_mass")
+    wing_3d = am.param("wing_3d_factor", "-", minimum=0.0, maximum=1.0)
+    cd_normal = am.param("flat_plate_normal_drag", "-", minimum=0.0)
+    cf = am.param("skin_friction", "-", minimum=0.0)
+    am.done()
+    wings = _wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
+
+    # Centre of buoyancy when fully submerged must lie inside the hull.
+    vol = np.concatenate([cells["volume"], wings["volume"]])
+    pos = np.concatenate([cells["center_b"], wings["center0_b"]])
+    cb_b = (vol[:, None] * pos).sum(0) / vol.sum()
+    if not any(_inside(prim, cb_b + cg) for prim in primitives):
+        top.fail("hull", f"the centre of buoyancy {np.round(cb_b + cg, 4).tolist()} m (datum) lies outside the hull")
+
+    # added mass of each ellipsoid primitive (equivalent prolate spheroid), about the CG
+    hull_am = np.stack([
+        _translate_added_mass(_spheroid_added_mass(top, prim), prim["center"] - cg) if prim["shape"] == "ellipsoid"
+        else np.zeros((6, 6)) for prim in primitives])
+
+    aero_sec = top.sub("aero")
+    aero = BodyAero(
+        s_ref=aero_sec.param("s_ref", "m^2", minimum=0.0, exclusive_min=True),
+        c_ref=aero_sec.param("c_ref", "m", minimum=0.0, exclusive_min=True),
+        cd0=aero_sec.param("cd0", "-", minimum=0.0),
+        cd_cross=aero_sec.param("cd_cross", "-", minimum=0.0),
+        cl_alpha=aero_sec.param("cl_alpha", "1/rad"),
+        cy_beta=aero_sec.param("cy_beta", "1/rad"),
+        cl_beta=aero_sec.param("cl_beta", "1/rad"),
+        cm_alpha=aero_sec.param("cm_alpha", "1/rad"),
+        cn_beta=aero_sec.param("cn_beta", "1/rad"),
+        cl_p=aero_sec.param("cl_p", "-", maximum=0.0),
+        cm_q=aero_sec.param("cm_q", "-", maximum=0.0),
+        cn_r=aero_sec.param("cn_r", "-", maximum=0.0),
+    )
+    aero_sec.done()
+    damp_sec = top.sub("damping")
+    damping = HydroDamping(
+        linear=damp_sec.param("linear", "N s/m, N m s", (6,), minimum=0.0),
+        quadratic=damp_sec.param("quadratic", "N s^2/m^2, N m s^2", (6,), minimum=0.0),
+    )
+    damp_sec.done()
+    top.done()
+
+    f = lambda x: jnp.asarray(x, dtype=jnp.float64)
+    return VehicleParams(
+        mass=f(mass),
+        inertia_b=f(inertia),
+        cg_datum=f(cg),
+        hull=HullCells(**{k: f(v) for k, v in cells.items()}),
+        wings=WingStrips(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in wings.items()}),
+        hull_added_mass=f(hull_am),  # scaled by rho_water / 1000 at run time
+        aero=BodyAero(**{k: f(v) for k, v in vars(aero).items()}),
+        damping=HydroDamping(linear=f(damping.linear), quadratic=f(damping.quadratic)),
+        name=name,
+    )
+
+
+# --------------------------------------------------------------------------- mass properties
+def _check_inertia(sec: _Section, field: str, J: np.ndarray):
+    if not np.allclose(J, J.T, atol=1e-12):
+        sec.fail(field, "inertia tensor is not symmetric")
+    ev = np.linalg.eigvalsh(0.5 * (J + J.T))
+    if np.any(ev <= 0):
+        sec.fail(field, f"inertia tensor is not positive definite (principal moments {np.round(ev, 6).tolist()} kg m^2)")
+    a, b, c = np.sort(ev)
+    if a + b < c * (1 - 1e-9):
+        sec.fail(field, f"principal moments {np.round([a, b, c], 6).tolist()} kg m^2 violate the triangle inequality (I1 + I2 >= I3)")
+
+
+def _mass_properties(sec: _Section):
+    items = []
+    for key, item in sec.subsections():
+        m = item.param("mass", "kg", minimum=0.0, exclusive_min=True)
+        r = item.param("position", "m", (3,))
+        size = item.param("size", "m", (3,), minimum=0.0, required=False)
+        J = item.param("inertia", "kg m^2", (3, 3), required=False)
+        if size is not None and J is not None:
+            item.fail(f"{item.path}", "give either 'size' or 'inertia', not both")
+        if J is not None:
+            _check_inertia(item, f"{item.path}.inertia", J)
+        elif size is not None:
+            a, b, c = size
+            J = m / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+        else:
+            J = np.zeros((3, 3))
+        item.done()
+        items.append((float(m), r, J))
+    sec.done()
+    if not items:
+        sec.fail("mass", "no mass items")
+    mass = sum(m for m, _, _ in items)
+    cg = sum(m * r for m, r, _ in items) / mass
+    inertia = np.zeros((3, 3))
+    for m, r, J in items:
+        d = r - cg
+        inertia += J + m * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+    _check_inertia(sec, "mass (total)", inertia)
+    return mass, cg, inertia
+
+
+# --------------------------------------------------------------------------- hull cells
+def _inside(prim, p):
+    q = (np.asarray(p) - prim["center"])
+    if prim["shape"] == "ellipsoid":
+        return float(np.sum((q / prim["semi_axes"]) ** 2)) <= 1.0
+    return bool(np.all(np.abs(q) <= prim["size"] / 2))
+
+
+def _hull_cells(sec: _Section, cg):
+    cell = sec.param("cell_size", "m", (3,), minimum=0.0, exclusive_min=True)
+    prims = []
+    for key, p in sec.subsections():
+        shape = p.string("shape", ("ellipsoid", "box"))
+        center = p.param("center", "m", (3,))
+        if shape == "ellipsoid":
+            axes = p.param("semi_axes", "m", (3,), minimum=0.0, exclusive_min=True)
+            prims.append(dict(name=key, shape=shape, center=center, semi_axes=axes, half=axes))
+        else:
+            size = p.param("size", "m", (3,), minimum=0.0, exclusive_min=True)
+            prims.append(dict(name=key, shape=shape, center=center, size=size, half=size / 2))
+        p.done()
+    if not prims:
+        sec.fail(sec.path, "no hull primitives")
+    centers, sizes, volumes, owner = [], [], [], []
+    for j, prim in enumerate(prims):
+        half = prim["half"]
+        n = np.maximum(1, np.round(2 * half / cell).astype(int))
+        d = 2 * half / n
+        grids = [(-half[i] + d[i] * (np.arange(n[i]) + 0.5)) for i in range(3)]
+        pts = np.stack(np.meshgrid(*grids, indexing="ij"), -1).reshape(-1, 3) + prim["center"]
+        if prim["shape"] == "ellipsoid":
+            keep = np.array([_inside(prim, q) for q in pts])
+            if keep.sum() == 0:
+                sec.fail(f"{sec.path}.{prim['name']}", "smaller than one hydrostatic cell; reduce hull.cell_size")
+            pts = pts[keep]
+            exact = 4.0 / 3.0 * math.pi * float(np.prod(half))
+        else:
+            exact = float(np.prod(2 * half))
+        vol = np.full(len(pts), exact / len(pts))
+        for other in prims:
+            if other is not prim and any(_inside(other, q) for q in pts):
+                sec.fail(f"{sec.path}.{prim['name']}", f"overlaps hull primitive '{other['name']}' (volume would count twice)")
+        centers.append(pts - cg)
+        sizes.append(np.tile(d, (len(pts), 1)))
+        volumes.append(vol)
+        owner.append(np.full(len(pts), j))
+    owner = np.concatenate(owner)
+    volume = np.concatenate(volumes)
+    share = np.zeros((len(volume), len(prims)))
+    share[np.arange(len(volume)), owner] = volume / np.array([volume[owner == j].sum() for j in range(len(prims))])[owner]
+    cells = dict(center_b=np.concatenate(centers), size=np.concatenate(sizes), volume=volume, primitive_share=share)
+    return cells, prims
+
+
+# --------------------------------------------------------------------------- wings
+def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
+    out = {k: [] for k in WingStrips.__dataclass_fields__}
+    for key, w in sec.subsections():
+        part = WING_PARTS[w.string("part", tuple(WING_PARTS))]
+        y0 = float(w.param("y_root", "m"))
+        y1 = float(w.param("y_tip", "m"))
+        chord = float(w.param("chord", "m", minimum=0.0, exclusive_min=True))
+        tc = float(w.param("thickness_ratio", "-", minimum=0.0, exclusive_min=True, maximum=0.5))
+        hinge = w.param("hinge_point", "m", (3,))
+        axis = w.param("hinge_axis", "-", (3,))
+        xh = float(w.param("hinge_chord_fraction", "-", minimum=0.0, maximum=1.0))
+        n = w.param("strips", "-", integer=True, minimum=1)
+        flooded = float(w.param("flooded_fraction", "-", minimum=0.0, maximum=1.0))
+        w.done()
+        if abs(y1 - y0) <= 0:
+            w.fail(f"{w.path}.y_tip", "zero span")
+        norm = np.linalg.norm(axis)
+        if norm == 0:
+            w.fail(f"{w.path}.hinge_axis", "zero vector")
+        axis = axis / norm
+        if abs(axis[1]) < 0.99:
+            w.fail(f"{w.path}.hinge_axis", "must run spanwise (along +-y)")
+        edges = np.linspace(y0, y1, n + 1)
+        width = abs(y1 - y0) / n
+        # chord line at zero angle: leading edge towards +x; mid-chord behind the hinge
+        x_mid = hinge[0] + (xh - 0.5) * chord
+        section_area = NACA4_AREA_FACTOR * tc * chord * chord
+        for i in range(n):
+            yc = 0.5 * (edges[i] + edges[i + 1])
+            out["part"].append(part)
+            out["hinge_b"].append(hinge - cg)
+            out["hinge_axis_b"].append(axis)
+            out["center0_b"].append(np.array([x_mid, yc, hinge[2]]) - cg)
+            out["chord_axis0_b"].append(np.array([1.0, 0.0, 0.0]))
+            out["normal_axis0_b"].append(np.array([0.0, 0.0, 1.0]))
+            out["span_axis_b"].append(np.array([0.0, 1.0, 0.0]))
+            out["chord"].append(chord)
+            out["span"].append(width)
+            vol = section_area * width * (1.0 - flooded)
+            out["thickness_eq"].append(section_area / chord)
+            out["volume"].append(vol)
+            # 2D flat plate: m' = rho pi c^2 / 4 at mid-chord; I' = rho pi (c/2)^4 / 8 about it
+            out["added_mass_normal"].append(wing_3d * rho_ref * math.pi * chord**2 / 4 * width)
+            out["added_inertia_pitch"].append(wing_3d * rho_ref * math.pi * (chord / 2) ** 4 / 8 * width)
+            out["cd_normal"].append(float(cd_normal))
+            out["cf_chord"].append(float(cf))
+    sec.done()
+    if not out["part"]:  # a vehicle without lifting surfaces (test bodies): empty arrays
+        vec = {"hinge_b", "hinge_axis_b", "center0_b", "chord_axis0_b", "normal_axis0_b", "span_axis_b"}
+        return {k: np.zeros((0, 3) if k in vec else (0,), int if k == "part" else float) for k in out}
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+# --------------------------------------------------------------------------- added mass
+def spheroid_k_factors(a: float, b: float):
+    """Lamb's inertia coefficients of a prolate spheroid (semi-axes a >= b).
+
+    Returns (k1, k2, k_prime): axial, transverse and rotational (Fossen 2011, 8.4.2;
+    Lamb 1932, art. 373). A sphere gives (0.5, 0.5, 0).
+    """
+    if a < b:
+        raise ValueError("prolate spheroid needs a >= b")
+    e = math.sqrt(1.0 - (b / a) ** 2)
+    if e < 1e-4:
+        return 0.5, 0.5, 0.0
+    L = math.log((1 + e) / (1 - e))
+    alpha0 = 2 * (1 - e * e) / e**3 * (0.5 * L - e)
+    beta0 = 1 / e**2 - (1 - e * e) / (2 * e**3) * L
+    k1 = alpha0 / (2 - alpha0)
+    k2 = beta0 / (2 - beta0)
+    kp = e**4 * (beta0 - alpha0) / ((2 - e * e) * (2 * e * e - (2 - e * e) * (beta0 - alpha0)))
+    return k1, k2, kp
+
+
+def _spheroid_added_mass(sec: _Section, prim, rho=1000.0):
+    """6x6 added mass (positive, Fossen's -X_udot etc.) of an ellipsoid about its centre.
+
+    The two small semi-axes are replaced by their geometric mean (an equivalent prolate
+    spheroid of the same volume), a documented shortcut; the long axis must be x.
+    """
+    a, b, c = prim["semi_axes"]
+    if a < max(b, c) * (1 - 1e-12):
+        sec.fail(f"hull.{prim['name']}.semi_axes", "the longest semi-axis must be along x (prolate spheroid added mass)")
+    b_eq = math.sqrt(b * c)
+    k1, k2, kp = spheroid_k_factors(a, b_eq)
+    m = rho * 4.0 / 3.0 * math.pi * a * b_eq * b_eq
+    I_t = m * (a * a + b_eq * b_eq) / 5.0
+    return np.diag([k1 * m, k2 * m, k2 * m, 0.0, kp * I_t, kp * I_t])
+
+
+def skew(r):
+    return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+
+
+def _translate_added_mass(M, r):
+    """Move a 6x6 generalized mass from a point r (relative to the CG) to the CG: H^T M H."""
+    H = np.eye(6)
+    H[:3, 3:] = -skew(r)
+    return H.T @ M @ H

@@ -1,0 +1,1 @@
+"""Figures and reports (matplotlib); nothing in the physics imports this package."""

@@ -1,0 +1,204 @@
+"""Running a scenario from user settings: overrides, environment, chunked rollout, metrics.
+
+Everything a user can get wrong (a path, a value) is checked here, before any JAX code
+runs, and reported as a :class:`ConfigError` (or :class:`VehicleFileError`) with one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import environment as envm
+from . import scenarios as scen
+from .params import VehicleFileError, load_vehicle, parse_override
+from .sim import STATUS_MESSAGES, STATUS_OK, rollout, steps_for, to_dtype
+from .types import Environment
+
+
+class ConfigError(ValueError):
+    """A bad option or --set value (not a vehicle-file problem)."""
+
+
+ENV_KEYS = {
+    "rho_water": "positive", "rho_air": "positive", "water_depth": "positive", "gravity": "positive",
+    "wind_e": "vec3", "current_e": "vec3",
+    "waves.kind": ("flat", "regular", "jonswap"), "waves.height": "nonneg", "waves.period": "positive",
+    "waves.hs": "nonneg", "waves.tp": "positive", "waves.direction_deg": "number",
+    "waves.components": "count", "waves.seed": "int", "waves.gamma": "positive",
+}
+SIM_KEYS = {"sim_dt": "positive", "ctrl_dt": "positive", "precision": ("float64", "float32")}
+
+
+def _check(path: str, kind, value):
+    bad = lambda why: ConfigError(f"--set {path}={value!r}: {why}")
+    if isinstance(kind, tuple):
+        if value not in kind:
+            raise bad(f"expected one of {', '.join(kind)}")
+        return value
+    if kind in ("count", "int"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("expected an integer")
+        if kind == "count" and value < 1:
+            raise bad("must be >= 1")
+        return value
+    if kind == "vec3":
+        if not (isinstance(value, list) and len(value) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+            raise bad("expected a list of 3 numbers, e.g. [0.5, 0, 0]")
+        if not all(math.isfinite(x) for x in value):
+            raise bad("not finite")
+        return [float(x) for x in value]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise bad("expected a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise bad("not finite")
+    if kind == "positive" and value <= 0:
+        raise bad("must be > 0")
+    if kind == "nonneg" and value < 0:
+        raise bad("must be >= 0")
+    return value
+
+
+def split_overrides(pairs: list[str]):
+    """'--set' strings -> (vehicle overrides, environment settings, sim settings)."""
+    vehicle, env, sim = {}, {}, {}
+    for text in pairs:
+        try:
+            path, value = parse_override(text)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+        head, _, rest = path.partition(".")
+        if head == "env":
+            if rest not in ENV_KEYS:
+                raise ConfigError(f"--set {path}: unknown environment setting; known: env.{', env.'.join(ENV_KEYS)}")
+            env[rest] = _check(path, ENV_KEYS[rest], value)
+        elif head == "sim":
+            if rest not in SIM_KEYS:
+                raise ConfigError(f"--set {path}: unknown simulation setting; known: sim.{', sim.'.join(SIM_KEYS)}")
+            sim[rest] = _check(path, SIM_KEYS[rest], value)
+        else:
+            vehicle[path] = value
+    return vehicle, env, sim
+
+
+def build_environment(settings: dict[str, Any]) -> Environment:
+    s = dict(settings)
+    kind = s.pop("waves.kind", "flat")
+    depth = s.get("water_depth", 10.0)
+    direction = math.radians(s.pop("waves.direction_deg", 0.0))
+    wave_keys = {k for k in s if k.startswith("waves.")}
+    allowed = {"flat": set(), "regular": {"waves.height", "waves.period"},
+               "jonswap": {"waves.hs", "waves.tp", "waves.components", "waves.seed", "waves.gamma"}}[kind]
+    if wave_keys - allowed:
+        raise ConfigError(f"--set env.{sorted(wave_keys - allowed)[0]}: not used by env.waves.kind={kind!r}")
+    g = s.get("gravity", envm.GRAVITY)
+    if kind == "regular":
+        waves = envm.regular_wave(s.pop("waves.height", 0.1), s.pop("waves.period", 2.0), direction, depth, g=g)
+    elif kind == "jonswap":
+        key = jax.random.PRNGKey(s.pop("waves.seed", 0))
+        waves = envm.jonswap_sea(key, s.pop("waves.hs", 0.1), s.pop("waves.tp", 2.0), direction,
+                                 s.pop("waves.components", 32), depth, s.pop("waves.gamma", 3.3), g=g)
+    else:
+        waves = None
+    return envm.make_environment(
+        waves=waves, rho_water=s.get("rho_water", envm.RHO_WATER_FRESH), rho_air=s.get("rho_air", envm.RHO_AIR),
+        wind_e=s.get("wind_e", (0.0, 0.0, 0.0)), current_e=s.get("current_e", (0.0, 0.0, 0.0)),
+        water_depth=depth, gravity=g)
+
+
+@dataclasses.dataclass
+class RunResult:
+    scenario: str
+    time: np.ndarray
+    states: Any  # State of numpy arrays, rows = time
+    controls: Any
+    status: int
+    fail_time: float | None
+    final_state: Any
+    wall_time_s: float
+    metrics: dict
+    settings: dict
+
+
+def _chunks(n_ctrl: int, ctrl_dt: float, target_s: float = 2.0):
+    """Split n_ctrl control steps into equal chunks (so that one compilation serves all)."""
+    want = max(1, round(n_ctrl * ctrl_dt / target_s))
+    for k in sorted(range(1, n_ctrl + 1), key=lambda k: abs(k - want)):
+        if n_ctrl % k == 0:
+            return k, n_ctrl // k
+    return 1, n_ctrl
+
+
+def run_scenario(name: str, *, duration: float | None = None, vehicle: str | None = None,
+                 overrides: list[str] = (), progress: bool = False) -> RunResult:
+    try:
+        sc = scen.get(name)
+    except KeyError as e:
+        raise ConfigError(str(e.args[0])) from None
+    veh_over, env_set, sim_set = split_overrides(list(overrides))
+    params = load_vehicle(vehicle, veh_over)
+    env = build_environment(env_set)
+    sim_dt = sim_set.get("sim_dt", 1e-3)
+    ctrl_dt = sim_set.get("ctrl_dt", 1e-2)
+    duration = sc.duration_s if duration is None else duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"--duration {duration}: must be a positive number of seconds")
+    try:
+        n_ctrl, _ = steps_for(duration, sim_dt, ctrl_dt)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    dtype = jnp.float32 if sim_set.get("precision") == "float32" else jnp.float64
+    state = to_dtype(sc.initial_state(params, env), dtype)
+    p_run, env_run = to_dtype(params, dtype), to_dtype(env, dtype)
+    inputs = to_dtype(sc.inputs(params), dtype)
+
+    n_chunks, per = _chunks(n_ctrl, ctrl_dt)
+    chunk_s = per * ctrl_dt
+    times, states, controls = [], [], []
+    cs = sc.controller.init(inputs, state)
+    status, fail_time = STATUS_OK, None
+    t_start = time.perf_counter()
+    bar = None
+    if progress and n_chunks > 1:
+        from tqdm import tqdm
+        bar = tqdm(total=n_chunks * chunk_s, unit="sim s", delay=2.0, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+    for i in range(n_chunks):
+        tr = rollout(p_run, env_run, state, sc.controller, inputs, chunk_s, sim_dt, ctrl_dt, t0=i * chunk_s, ctrl_state0=cs)
+        tr = jax.device_get(tr)
+        sl = slice(0 if i == 0 else 1, None)
+        times.append(tr.time[sl])
+        states.append(jax.tree.map(lambda a: a[sl], tr.state))
+        controls.append(jax.tree.map(lambda a: a[sl], tr.controls))
+        state, cs = tr.final_state, tr.final_ctrl_state
+        if bar is not None:
+            bar.update(chunk_s)
+        if int(tr.status) != STATUS_OK:
+            status, fail_time = int(tr.status), float(tr.fail_time)
+            break
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - t_start
+    t = np.concatenate(times)
+    cat = lambda *xs: np.concatenate(xs, 0)
+    st = jax.tree.map(cat, *states)
+    us = jax.tree.map(cat, *controls)
+    if fail_time is not None:  # rows after the failure repeat the last healthy state: drop them
+        valid = int(np.sum(t <= fail_time - ctrl_dt + 1e-9 * ctrl_dt))
+        t, st, us = t[:valid], jax.tree.map(lambda a: a[:valid], st), jax.tree.map(lambda a: a[:valid], us)
+    final64 = to_dtype(jax.tree.map(jnp.asarray, state), jnp.float64)
+    metrics = sc.metrics(params, env, t, st, us, final64)
+    settings = {"duration_s": duration, "sim_dt_s": sim_dt, "ctrl_dt_s": ctrl_dt,
+                "precision": "float32" if dtype == jnp.float32 else "float64",
+                "vehicle": vehicle or "zs_puffin (built-in)", "overrides": list(overrides)}
+    return RunResult(name, t, st, us, status, fail_time, final64, wall, metrics, settings)
+
+
+def status_message(status: int) -> str:
+    return STATUS_MESSAGES.get(status, f"status {status}")

@@ -1,0 +1,144 @@
+"""Integrators and the rollout engine.
+
+The physics runs at a fixed ``sim_dt`` with classical RK4 inside ``lax.scan``; a controller
+is called every ``ctrl_dt`` and its commands are held (zero-order hold) in between. Health
+is a value: a status code, the time of failure and the last healthy state; nothing inside
+jit raises or prints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import partial
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+from .dynamics import derivative_held, wing_geometry
+from .frames import quat_normalize
+from .types import Controls, Environment, State, VehicleParams, pytree, replace
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_OUT_OF_BOUNDS = 2
+STATUS_MESSAGES = {
+    STATUS_OK: "ok",
+    STATUS_NONFINITE: "non-finite state",
+    STATUS_OUT_OF_BOUNDS: "left the world bounds",
+}
+
+
+def rk4_step(f: Callable, x, t, dt):
+    """One classical Runge-Kutta step of x' = f(x, t) for any pytree x."""
+    add = lambda a, b, h: jax.tree.map(lambda u, v: u + h * v, a, b)
+    k1 = f(x, t)
+    k2 = f(add(x, k1, dt / 2), t + dt / 2)
+    k3 = f(add(x, k2, dt / 2), t + dt / 2)
+    k4 = f(add(x, k3, dt), t + dt)
+    return jax.tree.map(lambda x0, a, b, c, d: x0 + dt / 6 * (a + 2 * b + 2 * c + d), x, k1, k2, k3, k4)
+
+
+def physics_step(p: VehicleParams, env: Environment, state: State, controls: Controls, t, dt, wg=None) -> State:
+    """One RK4 step of the vehicle, then the quaternion is projected back to unit norm.
+
+    ``wg`` (the wing geometry of ``controls``) may be passed in when it is already known.
+    """
+    wg = wing_geometry(p, controls) if wg is None else wg
+    f = lambda s, tt: derivative_held(p, env, s, wg, tt)
+    new = rk4_step(f, state, t, dt)
+    return replace(new, quat_be=quat_normalize(new.quat_be))
+
+
+# --------------------------------------------------------------------------- controllers
+@dataclasses.dataclass(frozen=True)
+class Hold:
+    """Passive controller: holds the controls given as its inputs."""
+
+    def init(self, inputs, state):
+        return ()
+
+    def __call__(self, inputs: Controls, ctrl_state, t, state):
+        return ctrl_state, inputs
+
+
+@pytree
+class Trajectory:
+    time: jax.Array  # (n,) s, at each control step (first row: the initial state)
+    state: State  # stacked (n, ...)
+    controls: Controls  # stacked (n, ...), the commands applied from that time on
+    status: jax.Array  # int, STATUS_*
+    fail_time: jax.Array  # s, when the status left ok (nan if ok)
+    final_state: State  # the last healthy state
+    final_ctrl_state: Any
+
+
+def _healthy(state: State, env: Environment):
+    leaves = jax.tree.leaves(state)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    p = state.position_e
+    inside = (jnp.all(jnp.abs(p[:2]) <= env.bounds_xy) & (p[2] >= env.bounds_z[0]) & (p[2] <= env.bounds_z[1]))
+    return finite, inside
+
+
+def steps_for(duration: float, sim_dt: float, ctrl_dt: float):
+    sub = round(ctrl_dt / sim_dt)
+    if sub < 1 or abs(sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
+        raise ValueError(f"ctrl_dt ({ctrl_dt}) must be a whole multiple of sim_dt ({sim_dt})")
+    n = math.ceil(round(duration / ctrl_dt, 9))
+    return n, sub
+
+
+@partial(jax.jit, static_argnames=("controller", "duration", "sim_dt", "ctrl_dt", "unroll"))
+def rollout(params: VehicleParams, env: Environment, state0: State, controller, inputs, duration: float,
+            sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, ctrl_state0=None, unroll: int = 1) -> Trajectory:
+    """Simulate ``duration`` seconds: RK4 at sim_dt, controller every ctrl_dt (zero-order hold).
+
+    ``controller`` is a hashable object with ``init(inputs, state)`` and
+    ``__call__(inputs, ctrl_state, t, state) -> (ctrl_state, controls)``.
+    """
+    n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
+    cs0 = controller.init(inputs, state0) if ctrl_state0 is None else ctrl_state0
+    dtype = state0.position_e.dtype
+    t0 = jnp.asarray(t0, dtype)
+
+    def control_step(carry, k):
+        state, cs, status, t_fail = carry
+        t = t0 + k * ctrl_dt
+        cs_new, u = controller(inputs, cs, t, state)
+        wg = wing_geometry(params, u)
+
+        def phys(s, i):
+            return physics_step(params, env, s, u, t + i * sim_dt, sim_dt, wg), None
+
+        new, _ = jax.lax.scan(phys, state, jnp.arange(sub, dtype=dtype), unroll=unroll)
+        finite, inside = _healthy(new, env)
+        new_status = jnp.where(status != STATUS_OK, status,
+                               jnp.where(~finite, STATUS_NONFINITE, jnp.where(~inside, STATUS_OUT_OF_BOUNDS, STATUS_OK)))
+        good = new_status == STATUS_OK
+        keep = lambda a, b: jnp.where(good, a, b)
+        state_out = jax.tree.map(keep, new, state)
+        cs_out = jax.tree.map(keep, cs_new, cs)
+        t_fail = jnp.where((status == STATUS_OK) & ~good, t + ctrl_dt, t_fail)
+        return (state_out, cs_out, new_status, t_fail), (t + ctrl_dt, state_out, u)
+
+    init = (state0, cs0, jnp.asarray(STATUS_OK, jnp.int32), jnp.asarray(jnp.nan, dtype))
+    (final, cs_final, status, t_fail), (times, states, us) = jax.lax.scan(
+        control_step, init, jnp.arange(n_ctrl, dtype=dtype))
+    _, u0 = controller(inputs, cs0, t0, state0)
+    cat = lambda a, b: jnp.concatenate([a[None], b], 0)
+    return Trajectory(
+        time=cat(t0, times),
+        state=jax.tree.map(cat, state0, states),
+        controls=jax.tree.map(cat, u0, us),
+        status=status,
+        fail_time=t_fail,
+        final_state=final,
+        final_ctrl_state=cs_final,
+    )
+
+
+def to_dtype(tree, dtype):
+    """Cast the floating leaves of a pytree (params, environment, state) to dtype."""
+    return jax.tree.map(lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)

@@ -1,0 +1,149 @@
+"""Typed pytrees of the simulator: parameters, environment, state and controls.
+
+Numbers are arrays (so that gradients flow through them for calibration); counts and
+names are static metadata. Every field carries its unit in the comment beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+
+def _static(default=None):
+    return dataclasses.field(metadata=dict(static=True), default=default)
+
+
+def pytree(cls):
+    """Frozen dataclass registered as a JAX pytree (fields marked static are metadata)."""
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    return jax.tree_util.register_dataclass(cls)
+
+
+def replace(obj, **changes):
+    return dataclasses.replace(obj, **changes)
+
+
+# --------------------------------------------------------------------------- vehicle
+@pytree
+class HullCells:
+    """Box-shaped volume elements fixed to the body (fuselage and cabin)."""
+
+    center_b: jax.Array  # (N, 3) m, cell centre relative to the CG, body axes
+    size: jax.Array  # (N, 3) m, cell edge lengths along x_b, y_b, z_b
+    volume: jax.Array  # (N,) m^3, displacing volume of the cell
+    primitive_share: jax.Array  # (N, P) -, the cell's share of its hull primitive's volume
+
+
+@pytree
+class WingStrips:
+    """Spanwise strips of all lifting surfaces; movable ones pitch about their hinge.
+
+    Each strip is also a volume element (a box chord x span x equivalent thickness).
+    """
+
+    part: jax.Array  # (S,) int, index into the wing-angle vector [W1, W2, W3, fixed=0]
+    hinge_b: jax.Array  # (S, 3) m, a point of the hinge axis relative to the CG
+    hinge_axis_b: jax.Array  # (S, 3) -, unit hinge axis; positive angle raises the leading edge
+    center0_b: jax.Array  # (S, 3) m, strip mid-chord point at zero wing angle
+    chord_axis0_b: jax.Array  # (S, 3) -, unit vector trailing edge -> leading edge at zero angle
+    normal_axis0_b: jax.Array  # (S, 3) -, unit strip normal (suction side up) at zero angle
+    span_axis_b: jax.Array  # (S, 3) -, unit spanwise vector
+    chord: jax.Array  # (S,) m
+    span: jax.Array  # (S,) m, strip width
+    thickness_eq: jax.Array  # (S,) m, equivalent box thickness (volume / (chord * span))
+    volume: jax.Array  # (S,) m^3, displacing volume (flooded part excluded)
+    added_mass_normal: jax.Array  # (S,) kg, fully wetted, normal to the chord at mid-chord
+    added_inertia_pitch: jax.Array  # (S,) kg m^2, fully wetted, about the mid-chord span axis
+    cd_normal: jax.Array  # (S,) -, flat-plate normal drag coefficient (simple wing drag)
+    cf_chord: jax.Array  # (S,) -, skin-friction coefficient along the chord
+
+
+@pytree
+class BodyAero:
+    """Fuselage force coefficients (paper Eq. F_f), the same law in both media."""
+
+    s_ref: jax.Array  # m^2, reference area
+    c_ref: jax.Array  # m, reference length
+    cd0: jax.Array  # -, zero-incidence drag
+    cd_cross: jax.Array  # -, extra drag at 90 deg incidence (cross-flow), times sin^2
+    cl_alpha: jax.Array  # 1/rad, lift slope of the body alone
+    cy_beta: jax.Array  # 1/rad, side-force slope
+    cl_beta: jax.Array  # 1/rad, rolling moment due to sideslip
+    cm_alpha: jax.Array  # 1/rad, pitching moment due to incidence
+    cn_beta: jax.Array  # 1/rad, yawing moment due to sideslip
+    cl_p: jax.Array  # -, roll damping derivative (per p c / 2V)
+    cm_q: jax.Array  # -, pitch damping derivative
+    cn_r: jax.Array  # -, yaw damping derivative
+
+
+@pytree
+class HydroDamping:
+    """Diagonal body damping in water (Fossen's D(nu) = D_lin + D_quad |nu|)."""
+
+    linear: jax.Array  # (6,) N s/m (surge, sway, heave) and N m s (roll, pitch, yaw)
+    quadratic: jax.Array  # (6,) N s^2/m^2 and N m s^2
+
+
+@pytree
+class VehicleParams:
+    mass: jax.Array  # kg
+    inertia_b: jax.Array  # (3, 3) kg m^2 about the CG, body axes
+    cg_datum: jax.Array  # (3,) m, CG in the vehicle file's datum frame (reporting only)
+    hull: HullCells
+    wings: WingStrips
+    hull_added_mass: jax.Array  # (P, 6, 6) kg, kg m, kg m^2: each hull primitive fully submerged
+    # in water of 1000 kg/m^3, about the CG (ellipsoids: Lamb's spheroid factors; boxes: none)
+    aero: BodyAero
+    damping: HydroDamping
+    name: str = _static("vehicle")
+
+
+# --------------------------------------------------------------------------- environment
+@pytree
+class WaveField:
+    """Linear (Airy) wave components eta = sum a cos(k (x cos d + y sin d) - w t + e)."""
+
+    amplitude: jax.Array  # (K,) m
+    wavenumber: jax.Array  # (K,) rad/m
+    omega: jax.Array  # (K,) rad/s
+    cos_dir: jax.Array  # (K,) -, direction the component travels towards
+    sin_dir: jax.Array  # (K,)
+    phase: jax.Array  # (K,) rad
+
+
+@pytree
+class Environment:
+    gravity: jax.Array  # m/s^2
+    rho_air: jax.Array  # kg/m^3
+    rho_water: jax.Array  # kg/m^3
+    mu_air: jax.Array  # Pa s
+    mu_water: jax.Array  # Pa s
+    wind_e: jax.Array  # (3,) m/s, uniform air velocity, inertial axes
+    current_e: jax.Array  # (3,) m/s, uniform water velocity, inertial axes
+    water_depth: jax.Array  # m, for the wave dispersion relation and orbital velocities
+    waves: WaveField
+    bounds_xy: jax.Array  # m, |x|, |y| beyond this the run stops (left the world)
+    bounds_z: jax.Array  # (2,) m, [lowest, highest] z of the CG allowed
+
+
+# --------------------------------------------------------------------------- state, controls
+@pytree
+class State:
+    position_e: jax.Array  # (3,) m, CG in the inertial frame
+    quat_be: jax.Array  # (4,) -, unit quaternion [w, x, y, z], body -> inertial
+    velocity_b: jax.Array  # (3,) m/s, CG velocity in body axes
+    omega_b: jax.Array  # (3,) rad/s, body angular rate
+
+
+@pytree
+class Controls:
+    """Actuator commands held by the zero-order hold between controller calls."""
+
+    wing_angle_rad: jax.Array  # (3,) rad, W1, W2 tilt (gamma_1, gamma_2) and W3 angle
+
+
+def zero_controls(dtype=jnp.float64) -> Controls:
+    return Controls(wing_angle_rad=jnp.zeros(3, dtype))
