@@ -67,7 +67,8 @@ def _dot3(a, b):
     return a[..., 0] * b[0] + a[..., 1] * b[1] + a[..., 2] * b[2]
 
 
-def _fractions(env, pos, R, center_b, extent, t):
+def _fractions(p, env, pos, R, center_b, widths, t):
+    """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3)."""
     z = pos[2] + _dot3(center_b, R[2])
     if env.waves.amplitude.shape[0] == 0:  # static: calm water, eta = 0
         eta = jnp.zeros_like(z)
@@ -75,17 +76,19 @@ def _fractions(env, pos, R, center_b, extent, t):
         x = pos[0] + _dot3(center_b, R[0])
         y = pos[1] + _dot3(center_b, R[1])
         eta = envm.surface_elevation(env, x, y, t)
-    return envm.wetted_fraction(z, eta, extent)
+    if p.cell_model == "linear":
+        return envm.wetted_fraction(z, eta, jnp.sum(widths, -1))
+    return envm.box_wetted_fraction(z, eta, widths)
 
 
 def immersion(p: VehicleParams, env: Environment, state: State, wg: WingGeometry, t, R=None) -> Immersion:
     R = R_from_quat(state.quat_be) if R is None else R
     ez_b = R[2]  # inertial up, seen in body axes
     hull, w = p.hull, p.wings
-    f_cell = _fractions(env, state.position_e, R, hull.center_b, _dot3(hull.size, jnp.abs(ez_b)), t)
-    extent = (w.chord * jnp.abs(_dot3(wg.chord_b, ez_b)) + w.span * jnp.abs(_dot3(w.span_axis_b, ez_b))
-              + w.thickness_eq * jnp.abs(_dot3(wg.normal_b, ez_b)))
-    f_strip = _fractions(env, state.position_e, R, wg.center_b, extent, t)
+    f_cell = _fractions(p, env, state.position_e, R, hull.center_b, hull.size * jnp.abs(ez_b), t)
+    widths = jnp.stack([w.chord * jnp.abs(_dot3(wg.chord_b, ez_b)), w.span * jnp.abs(_dot3(w.span_axis_b, ez_b)),
+                        w.thickness_eq * jnp.abs(_dot3(wg.normal_b, ez_b))], -1)
+    f_strip = _fractions(p, env, state.position_e, R, wg.center_b, widths, t)
     v_cell = f_cell * hull.volume
     v_strip = f_strip * w.volume
     vol = jnp.sum(v_cell) + jnp.sum(v_strip)

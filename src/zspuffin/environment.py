@@ -143,5 +143,36 @@ def wetted_fraction(z_center, eta, vertical_extent):
     return jnp.clip((eta - z_center) / vertical_extent + 0.5, 0.0, 1.0)
 
 
+def box_wetted_fraction(z_center, eta, widths):
+    """Exact share of a box under a flat surface: the CDF of a sum of three uniforms.
+
+    A box cell whose edges project onto the vertical with lengths ``widths`` (..., 3)
+    (w_i = s_i |e_z . a_i|) has the fraction P(X_1 + X_2 + X_3 <= eta - z_center) of its
+    volume below the surface, X_i uniform on [-w_i/2, w_i/2]. Written piecewise (widths
+    sorted, a >= b >= c) so that it stays well conditioned when edges are level (b, c -> 0);
+    boxes tiling a body then give its exact submerged volume at any attitude.
+    """
+    w0, w1, w2 = widths[..., 0], widths[..., 1], widths[..., 2]
+    a = jnp.maximum(jnp.maximum(w0, w1), w2)
+    c = jnp.minimum(jnp.minimum(w0, w1), w2)
+    b = w0 + w1 + w2 - a - c
+    tiny = 1e-6 * a  # the largest projected edge is >= size/sqrt(3) > 0
+    b = jnp.maximum(b, tiny)
+    c = jnp.maximum(c, tiny)
+    x = jnp.clip(eta - z_center + 0.5 * (a + b + c), 0.0, a + b + c)
+
+    def K(y):  # integral of the CDF of U(0, b) + U(0, c)
+        y = jnp.clip(y, 0.0, None)
+        k_c = y**3 / (6 * b * c)
+        k_mid = c * c / (6 * b) + (y * y - c * y) / (2 * b)
+        k_b = c * c / (6 * b) + 0.5 * (b - c)
+        r = jnp.clip(b + c - y, 0.0, None)
+        k_top = k_b + (y - b) - (c**3 - r**3) / (6 * b * c)
+        k_end = 0.5 * (b + c) + (y - b - c)
+        return jnp.where(y <= c, k_c, jnp.where(y <= b, k_mid, jnp.where(y <= b + c, k_top, k_end)))
+
+    return jnp.clip((K(x) - K(x - a)) / a, 0.0, 1.0)
+
+
 def blend_density(env: Environment, frac):
     return env.rho_air + frac * (env.rho_water - env.rho_air)

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 from .types import BodyAero, HullCells, HydroDamping, VehicleParams, WingStrips
 
 SOURCES = ("paper", "datasheet", "estimate")
+CELL_MODELS = ("box-exact", "linear")
 WING_PARTS = {"W1": 0, "W2": 1, "W3": 2, "fixed": 3}
 NACA4_AREA_FACTOR = 0.6851  # section area of a NACA 4-digit profile = 0.6851 * t * c
 
@@ -67,7 +68,7 @@ class _Section:
         return _Section(self.file, self._field(key), self._take(key))
 
     def subsections(self):
-        for key in self.table:
+        for key in list(self.table):
             if isinstance(self.table[key], dict) and "value" not in self.table[key]:
                 yield key, self.sub(key)
 
@@ -215,6 +216,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     mass, cg, inertia = _mass_properties(top.sub("mass"))
     hull_sec = top.sub("hull")
     cells, primitives = _hull_cells(hull_sec, cg)
+    cell_model = hull_sec.cell_model
     hull_sec.done()
     am = top.sub("added_mass")
     wing_3d = am.param("wing_3d_factor", "-", minimum=0.0, maximum=1.0)
@@ -270,6 +272,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         aero=BodyAero(**{k: f(v) for k, v in vars(aero).items()}),
         damping=HydroDamping(linear=f(damping.linear), quadratic=f(damping.quadratic)),
         name=name,
+        cell_model=cell_model,
     )
 
 
@@ -326,6 +329,7 @@ def _inside(prim, p):
 
 def _hull_cells(sec: _Section, cg):
     cell = sec.param("cell_size", "m", (3,), minimum=0.0, exclusive_min=True)
+    sec.cell_model = sec.string("cell_model", CELL_MODELS) if "cell_model" in sec.table else "box-exact"
     prims = []
     for key, p in sec.subsections():
         shape = p.string("shape", ("ellipsoid", "box"))

@@ -99,6 +99,7 @@ class VehicleParams:
     aero: BodyAero
     damping: HydroDamping
     name: str = _static("vehicle")
+    cell_model: str = _static("box-exact")  # wetted fraction of a cell: "box-exact" or "linear" ramp
 
 
 # --------------------------------------------------------------------------- environment
