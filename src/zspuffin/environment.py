@@ -22,9 +22,9 @@ MU_AIR = 1.81e-5  # Pa s
 GRAVITY = 9.80665  # m/s^2
 
 
-def no_waves(dtype=jnp.float64) -> WaveField:
+def no_waves(depth=10.0, dtype=jnp.float64) -> WaveField:
     z = jnp.zeros((0,), dtype)
-    return WaveField(amplitude=z, wavenumber=z, omega=z, cos_dir=z, sin_dir=z, phase=z)
+    return WaveField(amplitude=z, wavenumber=z, omega=z, cos_dir=z, sin_dir=z, phase=z, depth=jnp.asarray(depth, dtype))
 
 
 def wavenumber_from_omega(omega, depth, g=GRAVITY, iters=50):
@@ -47,7 +47,7 @@ def regular_wave(height, period, direction_rad=0.0, depth=10.0, phase=0.0, g=GRA
     return WaveField(
         amplitude=a, wavenumber=jnp.asarray([k]).reshape(1), omega=jnp.asarray([omega]),
         cos_dir=jnp.asarray([np.cos(direction_rad)]), sin_dir=jnp.asarray([np.sin(direction_rad)]),
-        phase=jnp.asarray([phase], float),
+        phase=jnp.asarray([phase], float), depth=jnp.asarray(depth, float),
     )
 
 
@@ -86,17 +86,18 @@ def jonswap_sea(key, hs, tp, direction_rad=0.0, n_components=32, depth=10.0, gam
     return WaveField(
         amplitude=jnp.asarray(amp), wavenumber=jnp.asarray(k), omega=jnp.asarray(omega),
         cos_dir=jnp.full(n, np.cos(direction_rad)), sin_dir=jnp.full(n, np.sin(direction_rad)),
-        phase=jnp.asarray(phase),
+        phase=jnp.asarray(phase), depth=jnp.asarray(depth, float),
     )
 
 
 def make_environment(*, waves: WaveField | None = None, rho_water=RHO_WATER_FRESH, rho_air=RHO_AIR,
-                     wind_e=(0.0, 0.0, 0.0), current_e=(0.0, 0.0, 0.0), water_depth=10.0,
+                     wind_e=(0.0, 0.0, 0.0), current_e=(0.0, 0.0, 0.0),
                      gravity=GRAVITY, bounds_xy=1.0e4, bounds_z=(-500.0, 5000.0)) -> Environment:
+    """Media, surface, wind and current; the water depth belongs to the wave field."""
     f = lambda x: jnp.asarray(x, jnp.float64)
     return Environment(
         gravity=f(gravity), rho_air=f(rho_air), rho_water=f(rho_water), mu_air=f(MU_AIR), mu_water=f(MU_WATER),
-        wind_e=f(wind_e), current_e=f(current_e), water_depth=f(water_depth),
+        wind_e=f(wind_e), current_e=f(current_e),
         waves=waves if waves is not None else no_waves(), bounds_xy=f(bounds_xy), bounds_z=f(bounds_z),
     )
 
@@ -124,7 +125,7 @@ def orbital_velocity(env: Environment, p_e, t):
     x, y, z = p_e[..., 0], p_e[..., 1], p_e[..., 2]
     arg = _wave_arg(w, x, y, t)
     eta = jnp.sum(w.amplitude * jnp.cos(arg), axis=-1)
-    h = env.water_depth
+    h = w.depth
     zs = jnp.clip(h * (z - eta) / (h + eta), -h, 0.0)[..., None]
     k = w.wavenumber
     # cosh(k(z+h))/sinh(kh) and sinh(k(z+h))/sinh(kh), written with decaying exponentials

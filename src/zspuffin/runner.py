@@ -32,6 +32,7 @@ ENV_KEYS = {
     "waves.kind": ("flat", "regular", "jonswap"), "waves.height": "nonneg", "waves.period": "positive",
     "waves.hs": "nonneg", "waves.tp": "positive", "waves.direction_deg": "number",
     "waves.components": "count", "waves.seed": "int", "waves.gamma": "positive",
+    "bounds_xy": "positive", "bounds_z": "vec2",
 }
 SIM_KEYS = {"sim_dt": "positive", "ctrl_dt": "positive", "precision": ("float64", "float32")}
 
@@ -48,11 +49,14 @@ def _check(path: str, kind, value):
         if kind == "count" and value < 1:
             raise bad("must be >= 1")
         return value
-    if kind == "vec3":
-        if not (isinstance(value, list) and len(value) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
-            raise bad("expected a list of 3 numbers, e.g. [0.5, 0, 0]")
+    if kind in ("vec3", "vec2"):
+        n = int(kind[-1])
+        if not (isinstance(value, list) and len(value) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+            raise bad(f"expected a list of {n} numbers, e.g. [{', '.join(['0.5'] + ['0'] * (n - 1))}]")
         if not all(math.isfinite(x) for x in value):
             raise bad("not finite")
+        if kind == "vec2" and not value[0] < value[1]:
+            raise bad("expected [lowest, highest] with lowest < highest")
         return [float(x) for x in value]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise bad("expected a number")
@@ -91,7 +95,7 @@ def split_overrides(pairs: list[str]):
 def build_environment(settings: dict[str, Any]) -> Environment:
     s = dict(settings)
     kind = s.pop("waves.kind", "flat")
-    depth = s.get("water_depth", 10.0)
+    depth = s.pop("water_depth", 10.0)
     direction = math.radians(s.pop("waves.direction_deg", 0.0))
     wave_keys = {k for k in s if k.startswith("waves.")}
     allowed = {"flat": set(), "regular": {"waves.height", "waves.period"},
@@ -101,16 +105,16 @@ def build_environment(settings: dict[str, Any]) -> Environment:
     g = s.get("gravity", envm.GRAVITY)
     if kind == "regular":
         waves = envm.regular_wave(s.pop("waves.height", 0.1), s.pop("waves.period", 2.0), direction, depth, g=g)
+    elif kind == "flat":
+        waves = envm.no_waves(depth)
     elif kind == "jonswap":
         key = jax.random.PRNGKey(s.pop("waves.seed", 0))
         waves = envm.jonswap_sea(key, s.pop("waves.hs", 0.1), s.pop("waves.tp", 2.0), direction,
                                  s.pop("waves.components", 32), depth, s.pop("waves.gamma", 3.3), g=g)
-    else:
-        waves = None
     return envm.make_environment(
         waves=waves, rho_water=s.get("rho_water", envm.RHO_WATER_FRESH), rho_air=s.get("rho_air", envm.RHO_AIR),
-        wind_e=s.get("wind_e", (0.0, 0.0, 0.0)), current_e=s.get("current_e", (0.0, 0.0, 0.0)),
-        water_depth=depth, gravity=g)
+        wind_e=s.get("wind_e", (0.0, 0.0, 0.0)), current_e=s.get("current_e", (0.0, 0.0, 0.0)), gravity=g,
+        bounds_xy=s.get("bounds_xy", 1.0e4), bounds_z=s.get("bounds_z", (-500.0, 5000.0)))
 
 
 @dataclasses.dataclass

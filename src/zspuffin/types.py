@@ -113,6 +113,7 @@ class WaveField:
     cos_dir: jax.Array  # (K,) -, direction the component travels towards
     sin_dir: jax.Array  # (K,)
     phase: jax.Array  # (K,) rad
+    depth: jax.Array  # m, water depth used by the dispersion relation and the kinematics
 
 
 @pytree
@@ -124,7 +125,6 @@ class Environment:
     mu_water: jax.Array  # Pa s
     wind_e: jax.Array  # (3,) m/s, uniform air velocity, inertial axes
     current_e: jax.Array  # (3,) m/s, uniform water velocity, inertial axes
-    water_depth: jax.Array  # m, for the wave dispersion relation and orbital velocities
     waves: WaveField
     bounds_xy: jax.Array  # m, |x|, |y| beyond this the run stops (left the world)
     bounds_z: jax.Array  # (2,) m, [lowest, highest] z of the CG allowed

@@ -1,0 +1,79 @@
+import json
+
+import numpy as np
+import pytest
+
+from zspuffin import cli
+
+
+def test_scenarios_are_listed_with_descriptions(capsys):
+    assert cli.main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    assert "drop" in out and "release-submerged" in out and "splashes down" in out
+
+
+def test_help_everywhere(capsys):
+    for argv in (["--help"], ["run", "--help"], ["scenarios", "--help"]):
+        with pytest.raises(SystemExit) as e:
+            cli.main(argv)
+        assert e.value.code == 0
+    assert "--set" in capsys.readouterr().out
+
+
+def test_run_writes_trajectory_summary_and_plots(tmp_path, capsys):
+    out = tmp_path / "drop"
+    code = cli.main(["run", "drop", "--duration", "2", "--out", str(out), "--json", str(tmp_path / "s.json"),
+                     "--set", "env.rho_water=1025", "--quiet"])
+    assert code == 0
+    summ = json.loads((tmp_path / "s.json").read_text())
+    assert summ == json.loads((out / "summary.json").read_text())
+    assert summ["scenario"] == "drop" and summ["status"] == "ok"
+    assert summ["sim_time_s"] == pytest.approx(2.0)
+    fs = summ["final_state"]
+    assert len(fs["position_m"]) == 3 and len(fs["euler_zxy_deg"]) == 3 and len(fs["velocity_b_mps"]) == 3
+    assert {"submerged_volume_m3", "cb_above_cg_m", "settle_time_s"} <= set(summ["metrics"])
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["time_s", "x_m", "y_m", "z_m"] and "theta_deg" in header
+    data = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    assert data.shape[0] == 201
+    np.testing.assert_allclose(data[-1, 1:4], fs["position_m"], rtol=1e-8)
+    for png in ("position.png", "attitude.png", "velocity.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["run", "nosuch"], "unknown scenario 'nosuch'"),
+    (["run", "drop", "--set", "mass.battery.mass"], "expected path.to.param=value"),
+    (["run", "drop", "--set", "mass..mass=1"], "malformed path"),
+    (["run", "drop", "--set", "mass.batery.mass=0.2"], "no such parameter"),
+    (["run", "drop", "--set", "mass.battery.mass=-0.2"], "must be >"),
+    (["run", "drop", "--set", "mass.battery.mass=heavy"], "expected a number"),
+    (["run", "drop", "--set", "env.rho_water=-1"], "must be > 0"),
+    (["run", "drop", "--set", "env.nosuch=1"], "unknown environment setting"),
+    (["run", "drop", "--set", "sim.sim_dt=0.003"], "whole multiple"),
+    (["run", "drop", "--set", "env.waves.hs=0.2"], "not used by env.waves.kind='flat'"),
+    (["run", "drop", "--duration", "-1"], "--duration"),
+])
+def test_bad_input_gives_one_clear_message_and_exit_2(argv, needle, tmp_path, capsys):
+    code = cli.main(argv + ["--out", str(tmp_path), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert needle in err and "Traceback" not in err
+
+
+def test_non_finite_run_is_reported_and_its_trajectory_kept(tmp_path, capsys):
+    code = cli.main(["run", "drop", "--duration", "1", "--set", "env.gravity=1e5", "--out", str(tmp_path), "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 3
+    assert "non-finite state" in err
+    summ = json.loads((tmp_path / "summary.json").read_text())
+    assert summ["status"] == "non-finite state" and summ["fail_time_s"] is not None
+    data = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert data.shape[0] >= 1 and np.all(np.isfinite(data))
+
+
+def test_waves_and_current_are_accepted(tmp_path):
+    code = cli.main(["run", "drop", "--duration", "1", "--out", str(tmp_path), "--quiet", "--no-plots",
+                     "--set", "env.waves.kind=jonswap", "--set", "env.waves.hs=0.1", "--set", "env.waves.tp=1.5",
+                     "--set", "env.waves.seed=4", "--set", "env.current_e=[0.2, 0, 0]"])
+    assert code == 0
