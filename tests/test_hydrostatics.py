@@ -143,3 +143,25 @@ def test_a_box_follows_the_wave_surface():
             im = _immersion(p, make_state([x, 0, eta], (0, 0, 0)), env, t)
             # the surface is nearly flat over the box (wavelength 3.5 m): about half submerged
             assert float(im.submerged_volume) == pytest.approx(0.5 * L * B * H, rel=0.03)
+
+
+@pytest.mark.parametrize("euler,depth", [((0.3, 0.5, 0.2), 0.01), ((1.0, -0.4, 0.0), -0.02), ((0.0, 1.3, 0.7), 0.05)])
+def test_tilted_ellipsoid_slice_matches_numerical_integration(euler, depth):
+    semi = np.array([0.26, 0.045, 0.025])
+    hull = {"fus": {"shape": "ellipsoid", "center": P([0.0, 0.0, 0.0], "m"), "semi_axes": P(list(semi), "m")}}
+    p = load(body_dict(hull, (0.05, 0.05, 0.05), {"m": box_item(1.0, [0.0, 0.0, 0.0], [0.3, 0.05, 0.03])}))
+    state = make_state([0, 0, depth], euler)
+    im = _immersion(p, state)
+    # independent answer: midpoint quadrature on a fine grid of the ellipsoid
+    n = 161
+    g = [(np.arange(n) + 0.5) / n * 2 - 1 for _ in range(3)]
+    u = np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3)
+    u = u[np.sum(u * u, -1) <= 1]
+    x = u * semi
+    R = np.asarray(R_from_quat(state.quat_be))
+    wet = (depth + x @ R[2]) <= 0
+    dv = np.prod(2 * semi / n)
+    vol = wet.sum() * dv
+    cen = x[wet].mean(0)
+    assert float(im.submerged_volume) == pytest.approx(vol, rel=3e-3)
+    np.testing.assert_allclose(np.asarray(im.buoyancy_moment_arm_b) / float(im.submerged_volume), cen, atol=3e-4)

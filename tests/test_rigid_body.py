@@ -33,7 +33,7 @@ def test_submerged_sphere_accelerates_at_force_over_mass_plus_half_displaced_mas
     env = make_environment()
     s = make_state([0, 0, -1.0])
     d = derivative(p, env, s, zero_controls(), 0.0)
-    expected = -(mass - RHO * float(p.hull.volume.sum())) * G / (mass + RHO * V / 2)
+    expected = -(mass - RHO * float(p.ellipsoids.volume.sum())) * G / (mass + RHO * V / 2)
     np.testing.assert_allclose(d.velocity_b, [0, 0, expected], rtol=1e-12, atol=1e-14)
     # and keeps that acceleration (no drag, no damping): v(t) = a t
     tr = rollout(p, env, s, Hold(), zero_controls(), 0.5)

@@ -3,6 +3,8 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from zspuffin.dynamics import full_volume
 import pytest
 
 from zspuffin.environment import make_environment
@@ -57,7 +59,7 @@ def test_release_submerged_rises_surfaces_and_floats():
     assert m["final_speed_mps"] < 1e-3 and m["cb_above_cg_m"] > 0
     # floats with some of the hull above the surface
     p = load_vehicle()
-    assert m["submerged_volume_m3"] < float(p.hull.volume.sum() + p.wings.volume.sum())
+    assert m["submerged_volume_m3"] < float(full_volume(p))
 
 
 def test_out_of_bounds_run_keeps_its_trajectory_up_to_the_failure():

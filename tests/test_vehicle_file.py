@@ -5,6 +5,8 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+
+from zspuffin.dynamics import full_volume
 import pytest
 
 from zspuffin import cli
@@ -48,7 +50,7 @@ def test_inertia_is_positive_definite_and_physical():
 
 def test_vehicle_is_slightly_positively_buoyant():
     p = load_vehicle()
-    vol = float(p.hull.volume.sum() + p.wings.volume.sum())
+    vol = float(full_volume(p))
     reserve = vol * 998.2 / float(p.mass) - 1
     assert 0.0 < reserve < 0.15
 

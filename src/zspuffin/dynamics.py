@@ -54,12 +54,12 @@ def wing_geometry(p: VehicleParams, controls: Controls) -> WingGeometry:
 class Immersion:
     """Where the hull and the wing strips are relative to the surface."""
 
-    cell_fraction: jnp.ndarray  # (N,) wetted fraction of each hull cell
+    cell_fraction: jnp.ndarray  # (N,) wetted fraction of each box cell
+    ellipsoid_fraction: jnp.ndarray  # (E,) wetted (volume) fraction of each ellipsoid
     strip_fraction: jnp.ndarray  # (S,) wetted fraction of each wing strip
     submerged_volume: jnp.ndarray  # m^3
     buoyancy_moment_arm_b: jnp.ndarray  # (3,) m^4: sum of submerged volume x position (body)
     hull_fraction: jnp.ndarray  # volume-weighted wetted fraction of the whole vehicle
-    primitive_fraction: jnp.ndarray  # (P,) volume-weighted wetted fraction of each hull primitive
 
 
 def _dot3(a, b):
@@ -67,15 +67,19 @@ def _dot3(a, b):
     return a[..., 0] * b[0] + a[..., 1] * b[1] + a[..., 2] * b[2]
 
 
-def _fractions(p, env, pos, R, center_b, widths, t):
-    """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3)."""
+def _height_above(env, pos, R, center_b, t):
+    """(z, eta): inertial height of body points and the surface elevation above them."""
     z = pos[2] + _dot3(center_b, R[2])
     if env.waves.amplitude.shape[0] == 0:  # static: calm water, eta = 0
-        eta = jnp.zeros_like(z)
-    else:
-        x = pos[0] + _dot3(center_b, R[0])
-        y = pos[1] + _dot3(center_b, R[1])
-        eta = envm.surface_elevation(env, x, y, t)
+        return z, jnp.zeros_like(z)
+    x = pos[0] + _dot3(center_b, R[0])
+    y = pos[1] + _dot3(center_b, R[1])
+    return z, envm.surface_elevation(env, x, y, t)
+
+
+def _fractions(p, env, pos, R, center_b, widths, t):
+    """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3)."""
+    z, eta = _height_above(env, pos, R, center_b, t)
     if p.cell_model == "linear":
         return envm.wetted_fraction(z, eta, jnp.sum(widths, -1))
     return envm.box_wetted_fraction(z, eta, widths)
@@ -89,20 +93,45 @@ def immersion(p: VehicleParams, env: Environment, state: State, wg: WingGeometry
     widths = jnp.stack([w.chord * jnp.abs(_dot3(wg.chord_b, ez_b)), w.span * jnp.abs(_dot3(w.span_axis_b, ez_b)),
                         w.thickness_eq * jnp.abs(_dot3(wg.normal_b, ez_b))], -1)
     f_strip = _fractions(p, env, state.position_e, R, wg.center_b, widths, t)
+    f_ell, c_ell = ellipsoid_slice(p.ellipsoids, env, state.position_e, R, t)
     v_cell = f_cell * hull.volume
     v_strip = f_strip * w.volume
-    vol = jnp.sum(v_cell) + jnp.sum(v_strip)
-    arm = jnp.sum(v_cell[:, None] * hull.center_b, 0) + jnp.sum(v_strip[:, None] * wg.center_b, 0)
-    total = jnp.sum(hull.volume) + jnp.sum(w.volume)
-    f_prim = jnp.sum(f_cell[:, None] * hull.primitive_share, 0)
-    return Immersion(f_cell, f_strip, vol, arm, vol / total, f_prim)
+    v_ell = f_ell * p.ellipsoids.volume
+    vol = jnp.sum(v_cell) + jnp.sum(v_strip) + jnp.sum(v_ell)
+    arm = (jnp.sum(v_cell[:, None] * hull.center_b, 0) + jnp.sum(v_strip[:, None] * wg.center_b, 0)
+           + jnp.sum(v_ell[:, None] * c_ell, 0))
+    return Immersion(f_cell, f_ell, f_strip, vol, arm, vol / full_volume(p))
+
+
+def full_volume(p: VehicleParams):
+    """Displacing volume of the whole vehicle when fully submerged (m^3)."""
+    return jnp.sum(p.hull.volume) + jnp.sum(p.ellipsoids.volume) + jnp.sum(p.wings.volume)
+
+
+def ellipsoid_slice(el, env, pos, R, t):
+    """Exact submerged fraction and centroid (body axes) of ellipsoids under a flat surface.
+
+    The ellipsoid x = c + diag(semi) u, |u| <= 1, maps the surface z = eta onto the plane
+    u . g_hat = s with g = semi * e_z (body), s = (eta - z_c) / |g|: the wet part is a cap of
+    the unit ball of height h = 1 + s, volume fraction h^2 (3 - h) / 4, centroid at
+    -g_hat 3 (2 - h)^2 / (4 (3 - h)). Under waves the surface is taken flat at the local
+    elevation over each centre (a documented shortcut for bodies short against the waves).
+    """
+    z, eta = _height_above(env, pos, R, el.center_b, t)
+    g = el.semi_axes * R[2]
+    ell = jnp.sqrt(jnp.sum(g * g, -1))
+    h = jnp.clip(1.0 + (eta - z) / ell, 0.0, 2.0)
+    frac = h * h * (3.0 - h) / 4.0
+    depth = 3.0 * (2.0 - h) ** 2 / (4.0 * (3.0 - h))
+    centroid = el.center_b - el.semi_axes * (g / ell[:, None]) * depth[:, None]
+    return frac, centroid
 
 
 def added_mass_matrix(p: VehicleParams, env: Environment, wg: WingGeometry, im: Immersion):
     """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted parts."""
     scale = env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
     strips = jnp.sum(im.strip_fraction[:, None] * wg.added_mass_b, 0).reshape(6, 6)
-    hull = jnp.sum(im.primitive_fraction[:, None, None] * p.hull_added_mass, 0)
+    hull = jnp.sum(im.ellipsoid_fraction[:, None, None] * p.ellipsoids.added_mass, 0)
     return scale * (strips + hull)
 
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import jax.numpy as jnp
 
-from .types import BodyAero, HullCells, HydroDamping, VehicleParams, WingStrips
+from .types import BodyAero, Ellipsoids, HullCells, HydroDamping, VehicleParams, WingStrips
 
 SOURCES = ("paper", "datasheet", "estimate")
 CELL_MODELS = ("box-exact", "linear")
@@ -215,7 +215,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
 
     mass, cg, inertia = _mass_properties(top.sub("mass"))
     hull_sec = top.sub("hull")
-    cells, primitives = _hull_cells(hull_sec, cg)
+    cells, ellipsoids, primitives = _hull_elements(hull_sec, cg)
     cell_model = hull_sec.cell_model
     hull_sec.done()
     am = top.sub("added_mass")
@@ -226,16 +226,12 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     wings = _wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
 
     # Centre of buoyancy when fully submerged must lie inside the hull.
-    vol = np.concatenate([cells["volume"], wings["volume"]])
-    pos = np.concatenate([cells["center_b"], wings["center0_b"]])
+    vol = np.concatenate([cells["volume"], ellipsoids["volume"], wings["volume"]])
+    pos = np.concatenate([cells["center_b"], ellipsoids["center_b"], wings["center0_b"]])
     cb_b = (vol[:, None] * pos).sum(0) / vol.sum()
     if not any(_inside(prim, cb_b + cg) for prim in primitives):
         top.fail("hull", f"the centre of buoyancy {np.round(cb_b + cg, 4).tolist()} m (datum) lies outside the hull")
 
-    # added mass of each ellipsoid primitive (equivalent prolate spheroid), about the CG
-    hull_am = np.stack([
-        _translate_added_mass(_spheroid_added_mass(top, prim), prim["center"] - cg) if prim["shape"] == "ellipsoid"
-        else np.zeros((6, 6)) for prim in primitives])
 
     aero_sec = top.sub("aero")
     aero = BodyAero(
@@ -267,8 +263,8 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         inertia_b=f(inertia),
         cg_datum=f(cg),
         hull=HullCells(**{k: f(v) for k, v in cells.items()}),
+        ellipsoids=Ellipsoids(**{k: f(v) for k, v in ellipsoids.items()}),
         wings=WingStrips(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in wings.items()}),
-        hull_added_mass=f(hull_am),  # scaled by rho_water / 1000 at run time
         aero=BodyAero(**{k: f(v) for k, v in vars(aero).items()}),
         damping=HydroDamping(linear=f(damping.linear), quadratic=f(damping.quadratic)),
         name=name,
@@ -327,7 +323,8 @@ def _inside(prim, p):
     return bool(np.all(np.abs(q) <= prim["size"] / 2))
 
 
-def _hull_cells(sec: _Section, cg):
+def _hull_elements(sec: _Section, cg):
+    """Box primitives -> box cells; ellipsoids -> analytic elements with their added mass."""
     cell = sec.param("cell_size", "m", (3,), minimum=0.0, exclusive_min=True)
     sec.cell_model = sec.string("cell_model", CELL_MODELS) if "cell_model" in sec.table else "box-exact"
     prims = []
@@ -343,35 +340,37 @@ def _hull_cells(sec: _Section, cg):
         p.done()
     if not prims:
         sec.fail(sec.path, "no hull primitives")
-    centers, sizes, volumes, owner = [], [], [], []
-    for j, prim in enumerate(prims):
+    # overlapping primitives would count their common volume twice
+    for prim in prims:
+        half = prim["half"]
+        g = [np.linspace(-0.95, 0.95, 9) * half[i] for i in range(3)]
+        pts = np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3) + prim["center"]
+        pts = [q for q in pts if _inside(prim, q)]
+        for other in prims:
+            if other is not prim and any(_inside(other, q) for q in pts):
+                sec.fail(f"{sec.path}.{prim['name']}", f"overlaps hull primitive '{other['name']}' (volume would count twice)")
+    centers, sizes, volumes = [], [], []
+    ell = {k: [] for k in ("center_b", "semi_axes", "volume", "added_mass")}
+    for prim in prims:
+        if prim["shape"] == "ellipsoid":
+            ell["center_b"].append(prim["center"] - cg)
+            ell["semi_axes"].append(prim["semi_axes"])
+            ell["volume"].append(4.0 / 3.0 * math.pi * float(np.prod(prim["semi_axes"])))
+            ell["added_mass"].append(_translate_added_mass(_spheroid_added_mass(sec, prim), prim["center"] - cg))
+            continue
         half = prim["half"]
         n = np.maximum(1, np.round(2 * half / cell).astype(int))
         d = 2 * half / n
         grids = [(-half[i] + d[i] * (np.arange(n[i]) + 0.5)) for i in range(3)]
         pts = np.stack(np.meshgrid(*grids, indexing="ij"), -1).reshape(-1, 3) + prim["center"]
-        if prim["shape"] == "ellipsoid":
-            keep = np.array([_inside(prim, q) for q in pts])
-            if keep.sum() == 0:
-                sec.fail(f"{sec.path}.{prim['name']}", "smaller than one hydrostatic cell; reduce hull.cell_size")
-            pts = pts[keep]
-            exact = 4.0 / 3.0 * math.pi * float(np.prod(half))
-        else:
-            exact = float(np.prod(2 * half))
-        vol = np.full(len(pts), exact / len(pts))
-        for other in prims:
-            if other is not prim and any(_inside(other, q) for q in pts):
-                sec.fail(f"{sec.path}.{prim['name']}", f"overlaps hull primitive '{other['name']}' (volume would count twice)")
         centers.append(pts - cg)
         sizes.append(np.tile(d, (len(pts), 1)))
-        volumes.append(vol)
-        owner.append(np.full(len(pts), j))
-    owner = np.concatenate(owner)
-    volume = np.concatenate(volumes)
-    share = np.zeros((len(volume), len(prims)))
-    share[np.arange(len(volume)), owner] = volume / np.array([volume[owner == j].sum() for j in range(len(prims))])[owner]
-    cells = dict(center_b=np.concatenate(centers), size=np.concatenate(sizes), volume=volume, primitive_share=share)
-    return cells, prims
+        volumes.append(np.full(len(pts), float(np.prod(d))))
+    cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)
+    cells = dict(center_b=cat(centers, (0, 3)), size=cat(sizes, (0, 3)), volume=cat(volumes, (0,)))
+    ellipsoids = {k: (np.asarray(v) if v else np.zeros({"center_b": (0, 3), "semi_axes": (0, 3), "volume": (0,),
+                                                      "added_mass": (0, 6, 6)}[k])) for k, v in ell.items()}
+    return cells, ellipsoids, prims
 
 
 # --------------------------------------------------------------------------- wings

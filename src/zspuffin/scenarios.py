@@ -40,9 +40,10 @@ def level_state(z_cg: float, dtype=jnp.float64) -> State:
 
 def lowest_point_b(p: VehicleParams) -> float:
     """Lowest body-frame z of the hull cells and wing strips in level attitude (m)."""
-    z_cells = np.asarray(p.hull.center_b[:, 2] - p.hull.size[:, 2] / 2)
-    z_strips = np.asarray(p.wings.center0_b[:, 2] - p.wings.thickness_eq / 2)
-    return float(min(z_cells.min(), z_strips.min()))
+    z = [np.asarray(p.hull.center_b[:, 2] - p.hull.size[:, 2] / 2),
+         np.asarray(p.ellipsoids.center_b[:, 2] - p.ellipsoids.semi_axes[:, 2]),
+         np.asarray(p.wings.center0_b[:, 2] - p.wings.thickness_eq / 2)]
+    return float(min(a.min() for a in z if a.size))
 
 
 def settle_time(time, states: State) -> float | None:

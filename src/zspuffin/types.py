@@ -29,12 +29,22 @@ def replace(obj, **changes):
 # --------------------------------------------------------------------------- vehicle
 @pytree
 class HullCells:
-    """Box-shaped volume elements fixed to the body (fuselage and cabin)."""
+    """Box-shaped volume elements fixed to the body: the cells of the box hull primitives."""
 
     center_b: jax.Array  # (N, 3) m, cell centre relative to the CG, body axes
     size: jax.Array  # (N, 3) m, cell edge lengths along x_b, y_b, z_b
     volume: jax.Array  # (N,) m^3, displacing volume of the cell
-    primitive_share: jax.Array  # (N, P) -, the cell's share of its hull primitive's volume
+
+
+@pytree
+class Ellipsoids:
+    """Ellipsoidal hull primitives (axes along the body axes), sliced analytically."""
+
+    center_b: jax.Array  # (E, 3) m, centre relative to the CG
+    semi_axes: jax.Array  # (E, 3) m, along x_b, y_b, z_b
+    volume: jax.Array  # (E,) m^3
+    added_mass: jax.Array  # (E, 6, 6) kg, kg m, kg m^2: fully submerged in water of 1000 kg/m^3,
+    # about the CG (Lamb's prolate-spheroid factors on the equivalent spheroid)
 
 
 @pytree
@@ -93,13 +103,12 @@ class VehicleParams:
     inertia_b: jax.Array  # (3, 3) kg m^2 about the CG, body axes
     cg_datum: jax.Array  # (3,) m, CG in the vehicle file's datum frame (reporting only)
     hull: HullCells
+    ellipsoids: Ellipsoids
     wings: WingStrips
-    hull_added_mass: jax.Array  # (P, 6, 6) kg, kg m, kg m^2: each hull primitive fully submerged
-    # in water of 1000 kg/m^3, about the CG (ellipsoids: Lamb's spheroid factors; boxes: none)
     aero: BodyAero
     damping: HydroDamping
     name: str = _static("vehicle")
-    cell_model: str = _static("box-exact")  # wetted fraction of a cell: "box-exact" or "linear" ramp
+    cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
 
 
 # --------------------------------------------------------------------------- environment
