@@ -28,11 +28,19 @@ EPS_SPEED = 1e-6  # m/s, regularises directions of zero relative velocity
 
 @pytree
 class WingGeometry:
-    """Wing-strip geometry for given wing angles (fixed while the controls are held)."""
+    """Wing-strip geometry for given wing angles (fixed while the controls are held).
+
+    ``jacobian`` maps the body twist [v; omega] to each strip's velocity along its normal
+    (first S rows) and along its chord (last S rows); its transpose maps strip forces along
+    those directions back to a body wrench about the CG.
+    """
 
     center_b: jnp.ndarray  # (S, 3) m, strip mid-chord relative to the CG
     chord_b: jnp.ndarray  # (S, 3) unit chord direction (towards the leading edge)
     normal_b: jnp.ndarray  # (S, 3) unit strip normal
+    directions_b: jnp.ndarray  # (2S, 3) [normal_b; chord_b]
+    jacobian: jnp.ndarray  # (2S, 6) [[n, r x n]; [c, r x c]]
+    projections: jnp.ndarray  # (4S, 3) [center_b; chord_b; span_axis_b; normal_b], dotted with e_z
     added_mass_b: jnp.ndarray  # (S, 36) kg.., fully wetted 6x6 added mass of each strip, flattened
 
 
@@ -47,7 +55,9 @@ def wing_geometry(p: VehicleParams, controls: Controls) -> WingGeometry:
     e = jnp.concatenate([jnp.zeros_like(w.span_axis_b), w.span_axis_b], -1)
     am = (w.added_mass_normal[:, None, None] * g[:, :, None] * g[:, None, :]
           + w.added_inertia_pitch[:, None, None] * e[:, :, None] * e[:, None, :])
-    return WingGeometry(center, chord, normal, am.reshape(am.shape[0], 36))
+    jac = jnp.concatenate([g, jnp.concatenate([chord, cross(center, chord)], -1)], 0)
+    return WingGeometry(center, chord, normal, jnp.concatenate([normal, chord], 0), jac,
+                        jnp.concatenate([center, chord, w.span_axis_b, normal], 0), am.reshape(am.shape[0], 36))
 
 
 @pytree
@@ -62,24 +72,17 @@ class Immersion:
     hull_fraction: jnp.ndarray  # volume-weighted wetted fraction of the whole vehicle
 
 
-def _dot3(a, b):
-    """Row-wise a . b for (n, 3) and (3,): elementwise, so that XLA fuses it with its users."""
-    return a[..., 0] * b[0] + a[..., 1] * b[1] + a[..., 2] * b[2]
-
-
-def _height_above(env, pos, R, center_b, t):
-    """(z, eta): inertial height of body points and the surface elevation above them."""
-    z = pos[2] + _dot3(center_b, R[2])
+def _surface(env, pos, R, center_b, z, t):
+    """Surface elevation over body points whose inertial height z is known."""
     if env.waves.amplitude.shape[0] == 0:  # static: calm water, eta = 0
-        return z, jnp.zeros_like(z)
-    x = pos[0] + _dot3(center_b, R[0])
-    y = pos[1] + _dot3(center_b, R[1])
-    return z, envm.surface_elevation(env, x, y, t)
+        return jnp.zeros_like(z)
+    x = pos[0] + center_b @ R[0]
+    y = pos[1] + center_b @ R[1]
+    return envm.surface_elevation(env, x, y, t)
 
 
-def _fractions(p, env, pos, R, center_b, widths, t):
+def _box_fraction(p, z, eta, widths):
     """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3)."""
-    z, eta = _height_above(env, pos, R, center_b, t)
     if p.cell_model == "linear":
         return envm.wetted_fraction(z, eta, jnp.sum(widths, -1))
     return envm.box_wetted_fraction(z, eta, widths)
@@ -88,18 +91,24 @@ def _fractions(p, env, pos, R, center_b, widths, t):
 def immersion(p: VehicleParams, env: Environment, state: State, wg: WingGeometry, t, R=None) -> Immersion:
     R = R_from_quat(state.quat_be) if R is None else R
     ez_b = R[2]  # inertial up, seen in body axes
+    pos = state.position_e
     hull, w = p.hull, p.wings
-    f_cell = _fractions(p, env, state.position_e, R, hull.center_b, hull.size * jnp.abs(ez_b), t)
-    widths = jnp.stack([w.chord * jnp.abs(_dot3(wg.chord_b, ez_b)), w.span * jnp.abs(_dot3(w.span_axis_b, ez_b)),
-                        w.thickness_eq * jnp.abs(_dot3(wg.normal_b, ez_b))], -1)
-    f_strip = _fractions(p, env, state.position_e, R, wg.center_b, widths, t)
-    f_ell, c_ell = ellipsoid_slice(p.ellipsoids, env, state.position_e, R, t)
+    # box cells
+    z_c = pos[2] + hull.center_b @ ez_b
+    f_cell = _box_fraction(p, z_c, _surface(env, pos, R, hull.center_b, z_c, t), hull.size * jnp.abs(ez_b))
+    # wing strips: one product gives heights and the vertical projections of the edges
+    n = w.chord.shape[0]
+    proj = wg.projections @ ez_b
+    z_s = pos[2] + proj[:n]
+    widths = jnp.stack([w.chord * jnp.abs(proj[n:2 * n]), w.span * jnp.abs(proj[2 * n:3 * n]),
+                        w.thickness_eq * jnp.abs(proj[3 * n:])], -1)
+    f_strip = _box_fraction(p, z_s, _surface(env, pos, R, wg.center_b, z_s, t), widths)
+    f_ell, c_ell = ellipsoid_slice(p.ellipsoids, env, pos, R, t)
     v_cell = f_cell * hull.volume
     v_strip = f_strip * w.volume
     v_ell = f_ell * p.ellipsoids.volume
     vol = jnp.sum(v_cell) + jnp.sum(v_strip) + jnp.sum(v_ell)
-    arm = (jnp.sum(v_cell[:, None] * hull.center_b, 0) + jnp.sum(v_strip[:, None] * wg.center_b, 0)
-           + jnp.sum(v_ell[:, None] * c_ell, 0))
+    arm = v_cell @ hull.center_b + v_strip @ wg.center_b + v_ell @ c_ell
     return Immersion(f_cell, f_ell, f_strip, vol, arm, vol / full_volume(p))
 
 
@@ -117,7 +126,8 @@ def ellipsoid_slice(el, env, pos, R, t):
     -g_hat 3 (2 - h)^2 / (4 (3 - h)). Under waves the surface is taken flat at the local
     elevation over each centre (a documented shortcut for bodies short against the waves).
     """
-    z, eta = _height_above(env, pos, R, el.center_b, t)
+    z = pos[2] + el.center_b @ R[2]
+    eta = _surface(env, pos, R, el.center_b, z, t)
     g = el.semi_axes * R[2]
     ell = jnp.sqrt(jnp.sum(g * g, -1))
     h = jnp.clip(1.0 + (eta - z) / ell, 0.0, 2.0)
@@ -130,9 +140,8 @@ def ellipsoid_slice(el, env, pos, R, t):
 def added_mass_matrix(p: VehicleParams, env: Environment, wg: WingGeometry, im: Immersion):
     """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted parts."""
     scale = env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
-    strips = jnp.sum(im.strip_fraction[:, None] * wg.added_mass_b, 0).reshape(6, 6)
-    hull = jnp.sum(im.ellipsoid_fraction[:, None, None] * p.ellipsoids.added_mass, 0)
-    return scale * (strips + hull)
+    flat = im.strip_fraction @ wg.added_mass_b + im.ellipsoid_fraction @ p.ellipsoids.added_mass.reshape(-1, 36)
+    return scale * flat.reshape(6, 6)
 
 
 def rigid_body_mass_matrix(p: VehicleParams):
@@ -212,36 +221,30 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: WingGe
     d = p.damping
     damp = -fbar * (d.linear + d.quadratic * jnp.abs(nu_rw)) * nu_rw
 
-    # ---- wing strips: simple normal and skin-friction drag in their local medium
+    # ---- wing strips: flat-plate normal drag and skin friction in their local medium.
+    # Strip velocities along [normal; chord] = J [v - v_wind; omega] - f (water - wind) . dir
     w = p.wings
-    fs = im.strip_fraction[:, None]
-    v_water_b = current_b
+    f2 = jnp.concatenate([im.strip_fraction, im.strip_fraction])
+    vel = wg.jacobian @ jnp.concatenate([v - wind_b, om]) - f2 * (wg.directions_b @ (current_b - wind_b))
     if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
-        strip_p_e = state.position_e + matvec(R, wg.center_b)
-        v_water_b = current_b + matTvec(R, envm.orbital_velocity(env, strip_p_e, t))
-    v_fluid_s = wind_b + fs * (v_water_b - wind_b)
-    v_strip = v + cross(om, wg.center_b) - v_fluid_s
-    vn = jnp.sum(v_strip * wg.normal_b, -1)
-    vc = jnp.sum(v_strip * wg.chord_b, -1)
-    rho_s = envm.blend_density(env, im.strip_fraction)
+        orb_b = matTvec(R, envm.orbital_velocity(env, state.position_e + matvec(R, wg.center_b), t))
+        vel = vel - f2 * jnp.concatenate([jnp.sum(orb_b * wg.normal_b, -1), jnp.sum(orb_b * wg.chord_b, -1)])
+    rho2 = envm.blend_density(env, f2)
     area = w.chord * w.span
-    f_strip = -0.5 * (rho_s * area)[:, None] * (
-        (w.cd_normal * vn * jnp.abs(vn))[:, None] * wg.normal_b
-        + (w.cf_chord * vc * jnp.abs(vc))[:, None] * wg.chord_b)
-    f_wing = jnp.sum(f_strip, 0)
-    m_wing = jnp.sum(cross(wg.center_b, f_strip), 0)
+    coef2 = jnp.concatenate([w.cd_normal * area, w.cf_chord * area])
+    wrench_wing = (-0.5 * rho2 * coef2 * vel * jnp.abs(vel)) @ wg.jacobian
 
-    tau = (jnp.concatenate([f_grav + f_buoy + f_body + f_wing, m_buoy + m_body + m_wing]) + damp)
+    tau = jnp.concatenate([f_grav + f_buoy + f_body, m_buoy + m_body]) + wrench_wing + damp
 
     # ---- mass matrix, Coriolis-centripetal terms
     M_A = added_mass_matrix(p, env, wg, im)
     nu_r = jnp.concatenate([v - current_b, om])
-    pa = jnp.sum(M_A * nu_r, -1)
+    pa = M_A @ nu_r
     pa1, pa2 = pa[:3], pa[3:]
     c_rb = jnp.concatenate([cross(om, p.mass * v), cross(om, matvec(p.inertia_b, om))])
     c_a = jnp.concatenate([cross(om, pa1), cross(om, pa2) + cross(nu_r[:3], pa1)])
     # current constant in E: d/dt(v_c in body) = -omega x v_c, so M_A nu_r_dot adds this term
-    dcur = jnp.sum(M_A[:, :3] * cross(om, current_b), -1)
+    dcur = M_A[:, :3] @ cross(om, current_b)
     nu_dot = solve_spd(rigid_body_mass_matrix(p) + M_A, tau - c_rb - c_a - dcur)
 
     return State(
