@@ -7,7 +7,8 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from helpers import P, body_dict, box_item, load, make_state
 from zspuffin.dynamics import immersion, wing_geometry
-from zspuffin.environment import make_environment, wetted_fraction, regular_wave, surface_elevation
+from zspuffin.environment import (make_environment, regular_wave, sphere_wetted_fraction, surface_elevation,
+                                  wetted_fraction)
 from zspuffin.frames import R_from_quat
 from zspuffin.types import zero_controls
 
@@ -165,3 +166,12 @@ def test_tilted_ellipsoid_slice_matches_numerical_integration(euler, depth):
     cen = x[wet].mean(0)
     assert float(im.submerged_volume) == pytest.approx(vol, rel=3e-3)
     np.testing.assert_allclose(np.asarray(im.buoyancy_moment_arm_b) / float(im.submerged_volume), cen, atol=3e-4)
+
+
+def test_sphere_fraction_is_the_spherical_cap_volume():
+    r = 0.03
+    for d in (-0.03, -0.01, 0.0, 0.02, 0.03):
+        h = r + d  # cap height under a surface d above the centre
+        cap = np.pi * h * h * (3 * r - h) / 3
+        assert float(sphere_wetted_fraction(0.0, d, r)) == pytest.approx(cap / (4 / 3 * np.pi * r**3), abs=1e-15)
+    assert float(sphere_wetted_fraction(0.0, -1.0, r)) == 0.0 and float(sphere_wetted_fraction(0.0, 1.0, r)) == 1.0

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import P, body_dict, box_item, load, make_state, puffin_without_losses
+from helpers import P, body_dict, load, make_state, puffin_without_losses
 from zspuffin.dynamics import (added_mass_matrix, body_fluid_wrench, derivative, energy, immersion, momentum_e,
                                wing_geometry)
 from zspuffin.environment import make_environment

@@ -1,6 +1,5 @@
 """The first scenarios end where physics says they must."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 

@@ -130,9 +130,7 @@ def ellipsoid_slice(el, env, pos, R, t):
     eta = _surface(env, pos, R, el.center_b, z, t)
     g = el.semi_axes * R[2]
     ell = jnp.sqrt(jnp.sum(g * g, -1))
-    h = jnp.clip(1.0 + (eta - z) / ell, 0.0, 2.0)
-    frac = h * h * (3.0 - h) / 4.0
-    depth = 3.0 * (2.0 - h) ** 2 / (4.0 * (3.0 - h))
+    frac, depth = envm.ball_cap((eta - z) / ell)
     centroid = el.center_b - el.semi_axes * (g / ell[:, None]) * depth[:, None]
     return frac, centroid
 

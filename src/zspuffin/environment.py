@@ -144,6 +144,21 @@ def wetted_fraction(z_center, eta, vertical_extent):
     return jnp.clip((eta - z_center) / vertical_extent + 0.5, 0.0, 1.0)
 
 
+def ball_cap(s):
+    """Unit ball cut by a plane at signed distance s above its centre (wet below the plane).
+
+    Returns (volume fraction h^2 (3 - h) / 4, depth of the wet part's centroid below the
+    centre 3 (2 - h)^2 / (4 (3 - h))) with h = clip(1 + s, 0, 2) the wet cap's height.
+    """
+    h = jnp.clip(1.0 + s, 0.0, 2.0)
+    return h * h * (3.0 - h) / 4.0, 3.0 * (2.0 - h) ** 2 / (4.0 * (3.0 - h))
+
+
+def sphere_wetted_fraction(z_center, eta, radius):
+    """Exact share of a sphere (e.g. a rotor hub's swept region) under a flat surface."""
+    return ball_cap((eta - z_center) / radius)[0]
+
+
 def box_wetted_fraction(z_center, eta, widths):
     """Exact share of a box under a flat surface: the CDF of a sum of three uniforms.
 

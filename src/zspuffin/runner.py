@@ -17,7 +17,7 @@ import numpy as np
 
 from . import environment as envm
 from . import scenarios as scen
-from .params import VehicleFileError, load_vehicle, parse_override
+from .params import load_vehicle, parse_override
 from .sim import STATUS_MESSAGES, STATUS_OK, rollout, steps_for, to_dtype
 from .types import Environment
 
