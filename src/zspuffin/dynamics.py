@@ -40,6 +40,8 @@ class WingGeometry:
     normal_b: jnp.ndarray  # (S, 3) unit strip normal
     directions_b: jnp.ndarray  # (2S, 3) [normal_b; chord_b]
     jacobian: jnp.ndarray  # (2S, 6) [[n, r x n]; [c, r x c]]
+    jacobian_ext: jnp.ndarray  # (2S, 2, 9): row 0 = [J, 0], row 1 = [0, dir]; one product gives
+    # the strip velocities of the body twist and of the (water - wind) difference
     projections: jnp.ndarray  # (4S, 3) [center_b; chord_b; span_axis_b; normal_b], dotted with e_z
     added_mass_b: jnp.ndarray  # (S, 36) kg.., fully wetted 6x6 added mass of each strip, flattened
 
@@ -56,7 +58,10 @@ def wing_geometry(p: VehicleParams, controls: Controls) -> WingGeometry:
     am = (w.added_mass_normal[:, None, None] * g[:, :, None] * g[:, None, :]
           + w.added_inertia_pitch[:, None, None] * e[:, :, None] * e[:, None, :])
     jac = jnp.concatenate([g, jnp.concatenate([chord, cross(center, chord)], -1)], 0)
-    return WingGeometry(center, chord, normal, jnp.concatenate([normal, chord], 0), jac,
+    dirs = jnp.concatenate([normal, chord], 0)
+    z6, z3 = jnp.zeros_like(jac), jnp.zeros_like(dirs)
+    ext = jnp.stack([jnp.concatenate([jac, z3], -1), jnp.concatenate([z6, dirs], -1)], 1)
+    return WingGeometry(center, chord, normal, dirs, jac, ext,
                         jnp.concatenate([center, chord, w.span_axis_b, normal], 0), am.reshape(am.shape[0], 36))
 
 
@@ -148,18 +153,20 @@ def rigid_body_mass_matrix(p: VehicleParams):
 
 
 def solve_spd(M, b):
-    """Solve M x = b for a small symmetric positive definite M (Gauss-Jordan, no pivoting).
+    """Solve M x = b for a small symmetric positive definite M.
 
-    Unrolled row operations fuse into a handful of XLA kernels; far cheaper here than a
-    LAPACK call on a 6x6 system, and they vectorize over a vmapped batch.
+    Fraction-free Gauss-Jordan: step k replaces every row i != k by M_kk row_i - M_ik row_k,
+    which leaves the matrix diagonal; x_i = b_i / M_ii at the end. No pivoting is needed for
+    an SPD matrix, there is no division inside the loop (one XLA fusion per step instead of
+    two), and entries scale by products of six pivots, far inside the floating-point range
+    for mass matrices.
     """
     A = jnp.concatenate([M, b[:, None]], axis=1)
     n = M.shape[0]
+    keep = jnp.eye(n, dtype=bool)[:, :, None]
     for k in range(n):
-        row = A[k] / A[k, k]
-        A = A - A[:, k:k + 1] * row[None, :]
-        A = A.at[k].set(row)
-    return A[:, n]
+        A = jnp.where(keep[k], A, A[k, k] * A - A[:, k:k + 1] * A[k][None, :])
+    return A[:, n] / jnp.diagonal(A[:, :n])
 
 
 def body_fluid_wrench(p: VehicleParams, rho, v_r, omega):
@@ -223,7 +230,8 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: WingGe
     # Strip velocities along [normal; chord] = J [v - v_wind; omega] - f (water - wind) . dir
     w = p.wings
     f2 = jnp.concatenate([im.strip_fraction, im.strip_fraction])
-    vel = wg.jacobian @ jnp.concatenate([v - wind_b, om]) - f2 * (wg.directions_b @ (current_b - wind_b))
+    rel = wg.jacobian_ext @ jnp.concatenate([v - wind_b, om, current_b - wind_b])
+    vel = rel[:, 0] - f2 * rel[:, 1]
     if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
         orb_b = matTvec(R, envm.orbital_velocity(env, state.position_e + matvec(R, wg.center_b), t))
         vel = vel - f2 * jnp.concatenate([jnp.sum(orb_b * wg.normal_b, -1), jnp.sum(orb_b * wg.chord_b, -1)])
