@@ -19,9 +19,9 @@ import time
 
 COMPILE_SNIPPET = r"""
 import time, zspuffin, jax.numpy as jnp
-from zspuffin import load_vehicle, make_environment, rollout, Hold, zero_controls, State
+from zspuffin import load_vehicle, make_environment, make_state, rollout, Hold, zero_controls
 p, env = load_vehicle(), make_environment()
-s = State(jnp.array([0.0, 0.0, 0.3]), jnp.array([1.0, 0, 0, 0]), jnp.zeros(3), jnp.zeros(3))
+s = make_state((0.0, 0.0, 0.3))
 t = time.perf_counter()
 rollout(p, env, s, Hold(), zero_controls(), 1.0).status.block_until_ready()
 print(time.perf_counter() - t)
@@ -58,11 +58,11 @@ def main():
     import jax
     import jax.numpy as jnp
     import zspuffin  # noqa: F401
-    from zspuffin import Hold, State, load_vehicle, make_environment, rollout, zero_controls
+    from zspuffin import Hold, load_vehicle, make_environment, make_state, rollout, zero_controls
     from zspuffin.sim import to_dtype
 
     p, env, u = load_vehicle(), make_environment(), zero_controls()
-    s = State(jnp.array([0.0, 0.0, 0.3]), jnp.array([1.0, 0, 0, 0]), jnp.zeros(3), jnp.zeros(3))
+    s = make_state((0.0, 0.0, 0.3))
     T = args.single_seconds
     run1 = lambda: rollout(p, env, s, Hold(), u, T).status.block_until_ready()
     run1()
@@ -71,8 +71,7 @@ def main():
     B = args.batch
     results = {}
     for name, dt in (("float64", jnp.float64), ("float32", jnp.float32)):
-        sb = State(jnp.stack([jnp.zeros(B), jnp.zeros(B), jnp.linspace(-0.3, 0.3, B)], -1),
-                   jnp.tile(jnp.array([1.0, 0, 0, 0]), (B, 1)), jnp.zeros((B, 3)), jnp.zeros((B, 3)))
+        sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, B))
         pb, eb, ub, sb = to_dtype(p, dt), to_dtype(env, dt), to_dtype(u, dt), to_dtype(sb, dt)
         Tb = args.batch_seconds
         f = jax.jit(jax.vmap(lambda st: rollout(pb, eb, st, Hold(), ub, Tb).final_state))

@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import copy
 
-import jax.numpy as jnp
-
+from zspuffin import types
 from zspuffin.params import read_vehicle_toml, vehicle_from_dict
-from zspuffin.types import State
-from zspuffin.frames import quat_from_euler
 
 
 def P(value, unit, source="estimate"):
@@ -53,7 +50,5 @@ def puffin_without_losses():
     return vehicle_from_dict(raw, "<lossless puffin>")
 
 
-def make_state(position, euler=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)):
-    phi, theta, psi = (jnp.asarray(a, jnp.float64) for a in euler)
-    return State(jnp.asarray(position, jnp.float64), quat_from_euler(phi, theta, psi),
-                 jnp.asarray(velocity, jnp.float64), jnp.asarray(omega, jnp.float64))
+def make_state(position, euler=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0), rotor_speed=(0.0, 0.0)):
+    return types.make_state(position, euler, velocity, omega, rotor_speed)

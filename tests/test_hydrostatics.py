@@ -6,7 +6,7 @@ from scipy.optimize import brentq
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from helpers import P, body_dict, box_item, load, make_state
-from zspuffin.dynamics import immersion, wing_geometry
+from zspuffin.dynamics import immersion, hold_controls
 from zspuffin.environment import (make_environment, regular_wave, sphere_wetted_fraction, surface_elevation,
                                   wetted_fraction)
 from zspuffin.frames import R_from_quat
@@ -26,7 +26,7 @@ def box_vehicle(mass, z_item, cell=(0.02, 0.01, 0.01), cell_model="box-exact"):
 
 def _immersion(p, state, env=None, t=0.0):
     env = env or make_environment()
-    return immersion(p, env, state, wing_geometry(p, zero_controls()), t)
+    return immersion(p, env, state, hold_controls(p, zero_controls()), t)
 
 
 def equilibrium_z(p, euler=(0.0, 0.0, 0.0)):

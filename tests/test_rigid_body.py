@@ -7,7 +7,7 @@ import pytest
 
 from helpers import P, body_dict, load, make_state, puffin_without_losses
 from zspuffin.dynamics import (added_mass_matrix, body_fluid_wrench, derivative, energy, immersion, momentum_e,
-                               wing_geometry)
+                               hold_controls)
 from zspuffin.environment import make_environment
 from zspuffin.sim import Hold, rollout
 from zspuffin.types import zero_controls
@@ -31,12 +31,12 @@ def test_submerged_sphere_accelerates_at_force_over_mass_plus_half_displaced_mas
     mass = 1.3 * RHO * V  # heavier than water: net force (m - rho V) g, downwards
     p = sphere_vehicle(r, mass)
     env = make_environment()
-    s = make_state([0, 0, -1.0])
-    d = derivative(p, env, s, zero_controls(), 0.0)
+    s = make_state([0, 0, -1.0], rotor_speed=())
+    d = derivative(p, env, s, zero_controls(0), 0.0)
     expected = -(mass - RHO * float(p.ellipsoids.volume.sum())) * G / (mass + RHO * V / 2)
     np.testing.assert_allclose(d.velocity_b, [0, 0, expected], rtol=1e-12, atol=1e-14)
     # and keeps that acceleration (no drag, no damping): v(t) = a t
-    tr = rollout(p, env, s, Hold(), zero_controls(), 0.5)
+    tr = rollout(p, env, s, Hold(), zero_controls(0), 0.5)
     np.testing.assert_allclose(tr.final_state.velocity_b[2], expected * 0.5, rtol=1e-10)
 
 
@@ -45,7 +45,7 @@ def test_sphere_added_mass_is_half_the_displaced_mass_in_every_direction():
     p = sphere_vehicle(r, 0.5)
     env = make_environment()
     s = make_state([0, 0, -1.0])
-    wg = wing_geometry(p, zero_controls())
+    wg = hold_controls(p, zero_controls())
     M = np.asarray(added_mass_matrix(p, env, wg, immersion(p, env, s, wg, 0.0)))
     np.testing.assert_allclose(np.diag(M)[:3], RHO * 4 / 3 * np.pi * r**3 / 2, rtol=1e-12)
     np.testing.assert_allclose(M[3:, 3:], 0.0, atol=1e-15)
@@ -54,7 +54,7 @@ def test_sphere_added_mass_is_half_the_displaced_mass_in_every_direction():
 def test_added_mass_scales_with_the_wetted_fraction():
     p = sphere_vehicle(0.05, 0.5, cell=0.005)
     env = make_environment()
-    wg = wing_geometry(p, zero_controls())
+    wg = hold_controls(p, zero_controls())
     m = lambda z: float(added_mass_matrix(p, env, wg, immersion(p, env, make_state([0, 0, z]), wg, 0.0))[2, 2])
     assert m(0.5) == 0.0
     assert m(0.0) == pytest.approx(0.5 * m(-1.0), rel=1e-6)
@@ -71,9 +71,9 @@ def test_torque_free_symmetric_top_precesses_at_the_analytic_rate():
     I1, I3, w3, w_perp = 0.02, 0.035, 3.0, 0.8
     p = symmetric_top(I1, I3)
     env = make_environment(gravity=0.0)
-    s = make_state([0, 0, 100.0], omega=(w_perp, 0.0, w3))
+    s = make_state([0, 0, 100.0], omega=(w_perp, 0.0, w3), rotor_speed=())
     T = 2.0
-    tr = rollout(p, env, s, Hold(), zero_controls(), T)
+    tr = rollout(p, env, s, Hold(), zero_controls(0), T)
     lam = (I3 - I1) / I1 * w3
     expected = [w_perp * np.cos(lam * T), w_perp * np.sin(lam * T), w3]
     np.testing.assert_allclose(tr.final_state.omega_b, expected, atol=1e-9)
@@ -103,8 +103,8 @@ def test_rigid_body_in_air_conserves_energy_and_angular_momentum():
                        (0.02, 0.02, 0.02), {"b": {"mass": P(1.0, "kg"), "position": P([0.0, 0.0, 0.0], "m"),
                                                    "inertia": P([[0.02, 0.003, 0], [0.003, 0.03, 0], [0, 0, 0.045]], "kg m^2")}}))
     env = make_environment(gravity=0.0)
-    s = make_state([0, 0, 50.0], omega=(1.0, 2.0, 0.5))
-    tr = rollout(p, env, s, Hold(), zero_controls(), 100.0, 1e-3, 1e-1)
+    s = make_state([0, 0, 50.0], omega=(1.0, 2.0, 0.5), rotor_speed=())
+    tr = rollout(p, env, s, Hold(), zero_controls(0), 100.0, 1e-3, 1e-1)
     J = np.asarray(p.inertia_b)
     from zspuffin.frames import R_from_quat
     ke = lambda st: 0.5 * np.asarray(st.omega_b) @ J @ np.asarray(st.omega_b)
@@ -133,7 +133,7 @@ def test_mass_matrix_is_symmetric_positive_definite_at_any_immersion():
     env = make_environment()
     for z, eul in [(-1.0, (0, 0, 0)), (0.0, (0.3, 0.5, 0)), (0.01, (0, 1.2, 0)), (1.0, (0, 0, 0))]:
         u = zero_controls()
-        wg = wing_geometry(p, u)
+        wg = hold_controls(p, u)
         M = np.asarray(rigid_body_mass_matrix(p) + added_mass_matrix(p, env, wg, immersion(p, env, make_state([0, 0, z], eul), wg, 0.0)))
         np.testing.assert_allclose(M, M.T, atol=1e-14)
         assert np.linalg.eigvalsh(M).min() > 0

@@ -40,7 +40,7 @@ def test_floating_equilibrium_is_stable_in_roll_and_pitch(drop, axis):
     kick = [0.0, 0.0, 0.0]
     kick[axis] = np.radians(8.0)
     dq = quat_from_euler(*[jnp.asarray(k) for k in kick])
-    s1 = type(s)(s.position_e, quat_mul(s.quat_be, dq), s.velocity_b, s.omega_b)
+    s1 = type(s)(s.position_e, quat_mul(s.quat_be, dq), s.velocity_b, s.omega_b, s.rotor_speed)
     tr = rollout(p, env, s1, Hold(), zero_controls(), 30.0)
     final = np.asarray(euler_from_quat(tr.final_state.quat_be))
     assert abs(final[axis] - trim[axis]) < np.radians(0.5)

@@ -28,10 +28,10 @@ from .environment import jonswap_sea, make_environment, regular_wave  # noqa: E4
 from .frames import euler_from_quat, quat_from_euler  # noqa: E402
 from .params import VehicleFileError, load_vehicle  # noqa: E402
 from .sim import Hold, Trajectory, rollout  # noqa: E402
-from .types import Controls, Environment, State, VehicleParams, zero_controls  # noqa: E402
+from .types import Controls, Environment, State, VehicleParams, make_state, zero_controls  # noqa: E402
 
 __all__ = [
     "Controls", "Environment", "Hold", "State", "Trajectory", "VehicleFileError", "VehicleParams",
-    "euler_from_quat", "jonswap_sea", "load_vehicle", "make_environment", "quat_from_euler",
+    "euler_from_quat", "jonswap_sea", "load_vehicle", "make_environment", "make_state", "quat_from_euler",
     "regular_wave", "rollout", "zero_controls",
 ]

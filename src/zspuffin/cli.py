@@ -26,6 +26,15 @@ def _parser():
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     sub.add_parser("scenarios", help="list the scenarios", description="List the named scenarios with a one-line description.")
+    rot = sub.add_parser("rotors", help="static rotor performance in air and water",
+                         description="Steady static thrust, speed, current and power of the rotors (vehicle held still, "
+                                     "all rotors at the same throttle) in air and in water.")
+    rot.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle TOML file (default: the built-in ZS-Puffin)")
+    rot.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="overrides",
+                     help="override a vehicle-file parameter, e.g. rotors.R1.resistance=0.05 (applies to this table only)")
+    rot.add_argument("--throttle", type=float, action="append", default=None, metavar="D",
+                     help="throttle(s) in [0, 1] to tabulate (default 0.1, 0.25, 0.5, 0.75, 1)")
+    rot.add_argument("--json", default=None, metavar="FILE", help="also write the table as JSON")
     return ap
 
 
@@ -42,6 +51,9 @@ def main(argv=None) -> int:
     from .output import write_outputs
     from .params import VehicleFileError
     from .runner import ConfigError, run_scenario
+
+    if args.command == "rotors":
+        return _rotors(args)
 
     try:
         res = run_scenario(args.scenario, duration=args.duration, vehicle=args.vehicle,
@@ -62,6 +74,41 @@ def main(argv=None) -> int:
         print(f"zspuffin: run failed: {summ['status']} at t = {res.fail_time:.3f} s; "
               f"the trajectory up to the last healthy state is in {out}/trajectory.csv", file=sys.stderr)
         return EXIT_RUN_FAILED
+    return 0
+
+
+def _rotors(args) -> int:
+    import json
+
+    from .components.rotor import static_table
+    from .environment import RHO_AIR, RHO_WATER_FRESH
+    from .params import VehicleFileError, load_vehicle, parse_override
+
+    throttles = args.throttle or [0.1, 0.25, 0.5, 0.75, 1.0]
+    bad = [t for t in throttles if not 0.0 <= t <= 1.0]
+    if bad:
+        print(f"zspuffin: error: --throttle {bad[0]}: must be in [0, 1]", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        overrides = dict(parse_override(t) for t in args.overrides)
+        p = load_vehicle(args.vehicle, overrides)
+    except (ValueError, VehicleFileError) as e:
+        print(f"zspuffin: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if p.rotors.diameter.shape[0] == 0:
+        print("zspuffin: error: the vehicle has no rotors", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    table = {}
+    for medium, rho in (("air", RHO_AIR), ("water", RHO_WATER_FRESH)):
+        rows = static_table(p.rotors, p.battery, rho, throttles)
+        table[medium] = rows
+        print(f"{medium} (rho = {rho} kg/m^3), each rotor:")
+        print(f"  {'throttle':>8} {'thrust N':>9} {'total N':>8} {'rpm':>7} {'current A':>9} {'battery V':>9} {'shaft W':>8} {'electric W':>10}")
+        for r in rows:
+            print(f"  {r['duty']:8.2f} {r['thrust_N']:9.2f} {r['total_thrust_N']:8.2f} {r['speed_rpm']:7.0f} {r['current_A']:9.1f} "
+                  f"{r['battery_V']:9.2f} {r['shaft_power_W']:8.1f} {r['electrical_power_W']:10.1f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=2) + "\n")
     return 0
 
 

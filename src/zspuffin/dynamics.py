@@ -21,14 +21,15 @@ import jax.numpy as jnp
 
 from . import environment as envm
 from .frames import R_from_quat, cross, matTvec, matvec, quat_derivative, rotate_about_axis
+from .components.rotor import rotor_speed_derivative
 from .types import Controls, Environment, State, VehicleParams, pytree
 
 EPS_SPEED = 1e-6  # m/s, regularises directions of zero relative velocity
 
 
 @pytree
-class WingGeometry:
-    """Wing-strip geometry for given wing angles (fixed while the controls are held).
+class Held:
+    """What the held controls fix for a control step: wing and rotor geometry, throttle.
 
     ``jacobian`` maps the body twist [v; omega] to each strip's velocity along its normal
     (first S rows) and along its chord (last S rows); its transpose maps strip forces along
@@ -44,9 +45,12 @@ class WingGeometry:
     # the strip velocities of the body twist and of the (water - wind) difference
     projections: jnp.ndarray  # (4S, 3) [center_b; chord_b; span_axis_b; normal_b], dotted with e_z
     added_mass_b: jnp.ndarray  # (S, 36) kg.., fully wetted 6x6 added mass of each strip, flattened
+    rotor_hub_b: jnp.ndarray  # (R, 3) m, propeller hubs (they tilt with their wings)
+    rotor_axis_b: jnp.ndarray  # (R, 3) unit thrust directions
+    throttle: jnp.ndarray  # (R,) ESC duties
 
 
-def wing_geometry(p: VehicleParams, controls: Controls) -> WingGeometry:
+def hold_controls(p: VehicleParams, controls: Controls) -> Held:
     w = p.wings
     angle = jnp.concatenate([controls.wing_angle_rad, jnp.zeros((1,), controls.wing_angle_rad.dtype)])[w.part]
     center = w.hinge_b + rotate_about_axis(w.center0_b - w.hinge_b, w.hinge_axis_b, angle)
@@ -61,8 +65,13 @@ def wing_geometry(p: VehicleParams, controls: Controls) -> WingGeometry:
     dirs = jnp.concatenate([normal, chord], 0)
     z6, z3 = jnp.zeros_like(jac), jnp.zeros_like(dirs)
     ext = jnp.stack([jnp.concatenate([jac, z3], -1), jnp.concatenate([z6, dirs], -1)], 1)
-    return WingGeometry(center, chord, normal, dirs, jac, ext,
-                        jnp.concatenate([center, chord, w.span_axis_b, normal], 0), am.reshape(am.shape[0], 36))
+    r = p.rotors
+    tilt = jnp.concatenate([controls.wing_angle_rad, jnp.zeros((1,), controls.wing_angle_rad.dtype)])[r.part]
+    hub = r.hinge_b + rotate_about_axis(r.hub0_b - r.hinge_b, r.hinge_axis_b, tilt)
+    axis = rotate_about_axis(r.axis0_b, r.hinge_axis_b, tilt)
+    return Held(center, chord, normal, dirs, jac, ext,
+                        jnp.concatenate([center, chord, w.span_axis_b, normal], 0), am.reshape(am.shape[0], 36), hub, axis,
+                controls.throttle)
 
 
 @pytree
@@ -93,7 +102,7 @@ def _box_fraction(p, z, eta, widths):
     return envm.box_wetted_fraction(z, eta, widths)
 
 
-def immersion(p: VehicleParams, env: Environment, state: State, wg: WingGeometry, t, R=None) -> Immersion:
+def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=None) -> Immersion:
     R = R_from_quat(state.quat_be) if R is None else R
     ez_b = R[2]  # inertial up, seen in body axes
     pos = state.position_e
@@ -140,7 +149,7 @@ def ellipsoid_slice(el, env, pos, R, t):
     return frac, centroid
 
 
-def added_mass_matrix(p: VehicleParams, env: Environment, wg: WingGeometry, im: Immersion):
+def added_mass_matrix(p: VehicleParams, env: Environment, wg: Held, im: Immersion):
     """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted parts."""
     scale = env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
     flat = im.strip_fraction @ wg.added_mass_b + im.ellipsoid_fraction @ p.ellipsoids.added_mass.reshape(-1, 36)
@@ -194,12 +203,50 @@ def body_fluid_wrench(p: VehicleParams, rho, v_r, omega):
     return drag + lift + side, static + rate
 
 
+@pytree
+class RotorOutputs:
+    thrust: jnp.ndarray  # (R,) N, along each rotor axis
+    motor_torque: jnp.ndarray  # (R,) N m, on each rotor (the body gets the reaction)
+    current: jnp.ndarray  # (R,) A, motor currents after the ESC limit
+    battery_voltage: jnp.ndarray  # V
+    hub_fraction: jnp.ndarray  # (R,) share of each propeller's sphere under water
+
+
+def rotor_wrench(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=None, wind_b=None,
+                 current_b=None, details=False):
+    """Wrench of the rotors on the body (6,), the rotor accelerations (R,) [and RotorOutputs].
+
+    Medium at each hub: the share of the propeller's sphere (radius D/2) under water. The
+    axial inflow is the hub's velocity relative to the blended fluid velocity, along the axis.
+    Body moment: r_hub x T a - s K_t (I - I_0) a (reaction to the motor torque) - omega x h_rotors.
+    """
+    R = R_from_quat(state.quat_be) if R is None else R
+    wind_b = matTvec(R, env.wind_e) if wind_b is None else wind_b
+    current_b = matTvec(R, env.current_e) if current_b is None else current_b
+    rot, om = p.rotors, state.omega_b
+    z_hub = state.position_e[2] + wg.rotor_hub_b @ R[2]
+    eta = _surface(env, state.position_e, R, wg.rotor_hub_b, z_hub, t)
+    f_hub = envm.sphere_wetted_fraction(z_hub, eta, rot.diameter / 2)
+    v_hub = state.velocity_b + cross(om, wg.rotor_hub_b) - (wind_b + f_hub[:, None] * (current_b - wind_b))
+    accel, (thrust, tau_m, current, v_bat) = rotor_speed_derivative(
+        rot, p.battery, wg.throttle, state.rotor_speed, envm.blend_density(env, f_hub),
+        jnp.sum(v_hub * wg.rotor_axis_b, -1))
+    f_rot = thrust[:, None] * wg.rotor_axis_b
+    spin_axis = rot.spin[:, None] * wg.rotor_axis_b
+    h_rot = jnp.sum((rot.inertia * state.rotor_speed)[:, None] * spin_axis, 0)
+    m_rot = jnp.sum(cross(wg.rotor_hub_b, f_rot), 0) - jnp.sum(tau_m[:, None] * spin_axis, 0) - cross(om, h_rot)
+    wrench = jnp.concatenate([jnp.sum(f_rot, 0), m_rot])
+    if details:
+        return wrench, accel, RotorOutputs(thrust, tau_m, current, v_bat, f_hub)
+    return wrench, accel
+
+
 def derivative(p: VehicleParams, env: Environment, state: State, controls: Controls, t) -> State:
     """d(state)/dt: a pure function of (params, environment, state, controls, time)."""
-    return derivative_held(p, env, state, wing_geometry(p, controls), t)
+    return derivative_held(p, env, state, hold_controls(p, controls), t)
 
 
-def derivative_held(p: VehicleParams, env: Environment, state: State, wg: WingGeometry, t) -> State:
+def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, t) -> State:
     """The derivative with the control-dependent geometry computed once per control step."""
     R = R_from_quat(state.quat_be)
     ez_b = R[2]
@@ -240,7 +287,10 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: WingGe
     coef2 = jnp.concatenate([w.cd_normal * area, w.cf_chord * area])
     wrench_wing = (-0.5 * rho2 * coef2 * vel * jnp.abs(vel)) @ wg.jacobian
 
-    tau = jnp.concatenate([f_grav + f_buoy + f_body, m_buoy + m_body]) + wrench_wing + damp
+    # ---- rotors (they ride on the wings and tilt with them)
+    rot_wrench, rotor_accel = rotor_wrench(p, env, state, wg, t, R, wind_b, current_b)
+
+    tau = jnp.concatenate([f_grav + f_buoy + f_body, m_buoy + m_body]) + wrench_wing + rot_wrench + damp
 
     # ---- mass matrix, Coriolis-centripetal terms
     M_A = added_mass_matrix(p, env, wg, im)
@@ -258,12 +308,13 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: WingGe
         quat_be=quat_derivative(state.quat_be, om),
         velocity_b=nu_dot[:3],
         omega_b=nu_dot[3:],
+        rotor_speed=rotor_accel,
     )
 
 
 def energy(p: VehicleParams, env: Environment, state: State, controls: Controls, t=0.0):
     """Kinetic energy 1/2 nu^T (M_RB + M_A) nu (still water) plus gravity potential."""
-    wg = wing_geometry(p, controls)
+    wg = hold_controls(p, controls)
     M = rigid_body_mass_matrix(p) + added_mass_matrix(p, env, wg, immersion(p, env, state, wg, t))
     nu = jnp.concatenate([state.velocity_b, state.omega_b])
     return 0.5 * nu @ M @ nu + p.mass * env.gravity * state.position_e[2]
@@ -272,7 +323,7 @@ def energy(p: VehicleParams, env: Environment, state: State, controls: Controls,
 def momentum_e(p: VehicleParams, env: Environment, state: State, controls: Controls, t=0.0):
     """Linear and angular impulse (body + fluid) in the inertial frame, about the origin."""
     R = R_from_quat(state.quat_be)
-    wg = wing_geometry(p, controls)
+    wg = hold_controls(p, controls)
     M = rigid_body_mass_matrix(p) + added_mass_matrix(p, env, wg, immersion(p, env, state, wg, t, R))
     h = M @ jnp.concatenate([state.velocity_b, state.omega_b])
     lin_e = matvec(R, h[:3])

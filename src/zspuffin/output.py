@@ -26,8 +26,12 @@ def trajectory_columns(res: RunResult) -> dict[str, np.ndarray]:
         cols[f"{k}_mps"] = np.asarray(s.velocity_b)[:, i]
     for i, k in enumerate("pqr"):
         cols[f"{k}_radps"] = np.asarray(s.omega_b)[:, i]
+    for i in range(np.asarray(s.rotor_speed).shape[1]):
+        cols[f"rotor_{i + 1}_speed_radps"] = np.asarray(s.rotor_speed)[:, i]
     for i in range(np.asarray(res.controls.wing_angle_rad).shape[1]):
         cols[f"wing_angle_{i + 1}_rad"] = np.asarray(res.controls.wing_angle_rad)[:, i]
+    for i in range(np.asarray(res.controls.throttle).shape[1]):
+        cols[f"throttle_{i + 1}"] = np.asarray(res.controls.throttle)[:, i]
     return cols
 
 
@@ -62,6 +66,7 @@ def summary(res: RunResult) -> dict:
             "quaternion_wxyz": np.asarray(f.quat_be),
             "velocity_b_mps": np.asarray(f.velocity_b),
             "omega_b_radps": np.asarray(f.omega_b),
+            "rotor_speed_radps": np.asarray(f.rotor_speed),
         },
         "metrics": res.metrics,
         "settings": res.settings,

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import jax.numpy as jnp
 
-from .types import BodyAero, Ellipsoids, HullCells, HydroDamping, VehicleParams, WingStrips
+from .types import Battery, BodyAero, Ellipsoids, HullCells, HydroDamping, Rotors, VehicleParams, WingStrips
 
 SOURCES = ("paper", "datasheet", "estimate")
 CELL_MODELS = ("box-exact", "linear")
@@ -223,7 +223,9 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     cd_normal = am.param("flat_plate_normal_drag", "-", minimum=0.0)
     cf = am.param("skin_friction", "-", minimum=0.0)
     am.done()
-    wings = _wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
+    wings, hinges = _wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
+    rotors = _rotors(top.sub("rotors"), cg, hinges) if "rotors" in raw else _rotors(None, cg, hinges)
+    battery = _battery(top.sub("battery")) if "battery" in raw else dict(voltage=0.0, resistance=0.0)
 
     # Centre of buoyancy when fully submerged must lie inside the hull.
     vol = np.concatenate([cells["volume"], ellipsoids["volume"], wings["volume"]])
@@ -267,6 +269,8 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         wings=WingStrips(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in wings.items()}),
         aero=BodyAero(**{k: f(v) for k, v in vars(aero).items()}),
         damping=HydroDamping(linear=f(damping.linear), quadratic=f(damping.quadratic)),
+        rotors=Rotors(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in rotors.items()}),
+        battery=Battery(**{k: f(v) for k, v in battery.items()}),
         name=name,
         cell_model=cell_model,
     )
@@ -376,8 +380,10 @@ def _hull_elements(sec: _Section, cg):
 # --------------------------------------------------------------------------- wings
 def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
     out = {k: [] for k in WingStrips.__dataclass_fields__}
+    hinges = {}
     for key, w in sec.subsections():
-        part = WING_PARTS[w.string("part", tuple(WING_PARTS))]
+        part_name = w.string("part", tuple(WING_PARTS))
+        part = WING_PARTS[part_name]
         y0 = float(w.param("y_root", "m"))
         y1 = float(w.param("y_tip", "m"))
         chord = float(w.param("chord", "m", minimum=0.0, exclusive_min=True))
@@ -396,6 +402,7 @@ def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
         axis = axis / norm
         if abs(axis[1]) < 0.99:
             w.fail(f"{w.path}.hinge_axis", "must run spanwise (along +-y)")
+        hinges.setdefault(part_name, (hinge - cg, axis))
         edges = np.linspace(y0, y1, n + 1)
         width = abs(y1 - y0) / n
         # chord line at zero angle: leading edge towards +x; mid-chord behind the hinge
@@ -423,8 +430,55 @@ def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
     sec.done()
     if not out["part"]:  # a vehicle without lifting surfaces (test bodies): empty arrays
         vec = {"hinge_b", "hinge_axis_b", "center0_b", "chord_axis0_b", "normal_axis0_b", "span_axis_b"}
-        return {k: np.zeros((0, 3) if k in vec else (0,), int if k == "part" else float) for k in out}
-    return {k: np.asarray(v) for k, v in out.items()}
+        return {k: np.zeros((0, 3) if k in vec else (0,), int if k == "part" else float) for k in out}, hinges
+    return {k: np.asarray(v) for k, v in out.items()}, hinges
+
+
+# --------------------------------------------------------------------------- propulsion
+def _battery(sec: _Section):
+    out = dict(voltage=float(sec.param("voltage", "V", minimum=0.0, exclusive_min=True)),
+               resistance=float(sec.param("resistance", "ohm", minimum=0.0)))
+    sec.done()
+    return out
+
+
+def _rotors(sec: _Section | None, cg, hinges):
+    keys = list(Rotors.__dataclass_fields__)
+    out = {k: [] for k in keys}
+    for key, r in (sec.subsections() if sec is not None else []):
+        wing = r.string("wing", tuple(WING_PARTS))
+        if wing != "fixed" and wing not in hinges:
+            r.fail(f"{r.path}.wing", f"no wing with part {wing!r} in [wings]")
+        hub = r.param("hub", "m", (3,))
+        axis = r.param("axis", "-", (3,))
+        if np.linalg.norm(axis) == 0:
+            r.fail(f"{r.path}.axis", "zero vector")
+        spin = r.param("spin", "-", integer=True)
+        if spin not in (-1, 1):
+            r.fail(f"{r.path}.spin", f"must be 1 or -1, got {spin}")
+        hinge_b, hinge_axis = hinges.get(wing, (np.zeros(3), np.array([0.0, 1.0, 0.0])))
+        out["part"].append(WING_PARTS[wing])
+        out["hinge_b"].append(hinge_b)
+        out["hinge_axis_b"].append(hinge_axis)
+        out["hub0_b"].append(hub - cg)
+        out["axis0_b"].append(axis / np.linalg.norm(axis))
+        out["spin"].append(float(spin))
+        out["diameter"].append(float(r.param("diameter", "m", minimum=0.0, exclusive_min=True)))
+        out["ct0"].append(float(r.param("ct0", "-", minimum=0.0)))
+        out["cp0"].append(float(r.param("cp0", "-", minimum=0.0, exclusive_min=True)))
+        out["j_zero_thrust"].append(float(r.param("j_zero_thrust", "-", minimum=0.0, exclusive_min=True)))
+        out["j_zero_power"].append(float(r.param("j_zero_power", "-", minimum=0.0, exclusive_min=True)))
+        out["kv_rad"].append(float(r.param("kv", "rpm/V", minimum=0.0, exclusive_min=True)) * 2 * math.pi / 60)
+        out["resistance"].append(float(r.param("resistance", "ohm", minimum=0.0, exclusive_min=True)))
+        out["no_load_current"].append(float(r.param("no_load_current", "A", minimum=0.0)))
+        out["inertia"].append(float(r.param("inertia", "kg m^2", minimum=0.0, exclusive_min=True)))
+        out["current_limit"].append(float(r.param("current_limit", "A", minimum=0.0, exclusive_min=True)))
+        r.done()
+    if sec is not None:
+        sec.done()
+    vec = {"hinge_b", "hinge_axis_b", "hub0_b", "axis0_b"}
+    return {k: (np.asarray(v) if v else np.zeros((0, 3) if k in vec else (0,), int if k == "part" else float))
+            for k, v in out.items()}
 
 
 # --------------------------------------------------------------------------- added mass

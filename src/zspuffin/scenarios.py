@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .dynamics import immersion, wing_geometry
-from .frames import R_from_quat, quat_from_euler
+from .dynamics import immersion, hold_controls
+from .frames import R_from_quat
 from .sim import Hold
-from .types import Controls, Environment, State, VehicleParams, zero_controls
+from .types import Controls, Environment, State, VehicleParams, make_state, zero_controls
 
 SETTLE_SPEED = 0.01  # m/s: below this (and SETTLE_RATE) the vehicle counts as at rest
 SETTLE_RATE = np.radians(1.0)  # rad/s
@@ -29,13 +29,9 @@ class Scenario:
     metrics: Callable[..., dict]  # (params, env, time, states, controls, final_state) -> dict
 
 
-def level_state(z_cg: float, dtype=jnp.float64) -> State:
-    return State(
-        position_e=jnp.asarray([0.0, 0.0, z_cg], dtype),
-        quat_be=quat_from_euler(jnp.asarray(0.0, dtype), jnp.asarray(0.0, dtype), jnp.asarray(0.0, dtype)),
-        velocity_b=jnp.zeros(3, dtype),
-        omega_b=jnp.zeros(3, dtype),
-    )
+def level_state(p: VehicleParams, z_cg: float) -> State:
+    """Level, at rest, rotors stopped, CG at height z_cg."""
+    return make_state((0.0, 0.0, z_cg), rotor_speed=jnp.zeros(p.rotors.diameter.shape[0]))
 
 
 def lowest_point_b(p: VehicleParams) -> float:
@@ -62,7 +58,7 @@ def floating_metrics(p: VehicleParams, env: Environment, time, states: State, co
     """Hydrostatic figures of the final state and how the run got there."""
     last_controls = jax.tree.map(lambda a: jnp.asarray(a[-1]), controls)
     t_end = float(np.asarray(time)[-1])
-    im = immersion(p, env, final, wing_geometry(p, last_controls), t_end)
+    im = immersion(p, env, final, hold_controls(p, last_controls), t_end)
     vol = float(im.submerged_volume)
     R = np.asarray(R_from_quat(final.quat_be))
     cb_b = np.asarray(im.buoyancy_moment_arm_b) / vol if vol > 0 else np.full(3, np.nan)
@@ -80,20 +76,20 @@ def floating_metrics(p: VehicleParams, env: Environment, time, states: State, co
 
 def _drop_state(p, env):
     # released level and at rest, its lowest point 1 m above the calm surface
-    return level_state(1.0 - lowest_point_b(p))
+    return level_state(p, 1.0 - lowest_point_b(p))
 
 
 def _submerged_state(p, env):
-    return level_state(-0.5)
+    return level_state(p, -0.5)
 
 
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in [
         Scenario("drop", "released level, 1 m above calm water, at rest: splashes down and settles floating",
-                 20.0, _drop_state, Hold(), lambda p: zero_controls(), floating_metrics),
+                 20.0, _drop_state, Hold(), lambda p: zero_controls(p.rotors.diameter.shape[0]), floating_metrics),
         Scenario("release-submerged", "released level at 0.5 m depth (CG), at rest: rises, surfaces and floats",
-                 20.0, _submerged_state, Hold(), lambda p: zero_controls(), floating_metrics),
+                 20.0, _submerged_state, Hold(), lambda p: zero_controls(p.rotors.diameter.shape[0]), floating_metrics),
     ]
 }
 

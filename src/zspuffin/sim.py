@@ -16,7 +16,7 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 
-from .dynamics import derivative_held, wing_geometry
+from .dynamics import derivative_held, hold_controls
 from .frames import quat_normalize
 from .types import Controls, Environment, State, VehicleParams, pytree, replace
 
@@ -59,7 +59,7 @@ def physics_step(p: VehicleParams, env: Environment, state: State, controls: Con
 
     ``wg`` (the wing geometry of ``controls``) may be passed in when it is already known.
     """
-    wg = wing_geometry(p, controls) if wg is None else wg
+    wg = hold_controls(p, controls) if wg is None else wg
     f = lambda s, tt: derivative_held(p, env, s, wg, tt)
     new = rk4_step(f, state, t, dt)
     return replace(new, quat_be=quat_normalize(new.quat_be))
@@ -121,7 +121,7 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
         state, cs, status, t_fail = carry
         t = t0 + k * ctrl_dt
         cs_new, u = controller(inputs, cs, t, state)
-        wg = wing_geometry(params, u)
+        wg = hold_controls(params, u)
 
         def phys(s, i):
             return physics_step(params, env, s, u, t + i * sim_dt, sim_dt, wg), None

@@ -72,6 +72,34 @@ class WingStrips:
 
 
 @pytree
+class Rotors:
+    """Propeller rotors with their BLDC motors and ESCs; each rides on a wing and tilts with it."""
+
+    part: jax.Array  # (R,) int, index into the wing-angle vector [W1, W2, W3, fixed=0]
+    hinge_b: jax.Array  # (R, 3) m, a point of the carrying wing's hinge axis, relative to the CG
+    hinge_axis_b: jax.Array  # (R, 3) -, that wing's unit hinge axis
+    hub0_b: jax.Array  # (R, 3) m, propeller hub at zero wing angle, relative to the CG
+    axis0_b: jax.Array  # (R, 3) -, unit thrust direction at zero wing angle
+    spin: jax.Array  # (R,) -, +1: the rotor turns right-handed about its thrust axis, -1: left
+    diameter: jax.Array  # (R,) m
+    ct0: jax.Array  # (R,) -, static thrust coefficient, T = C_T rho n^2 D^4
+    cp0: jax.Array  # (R,) -, static power coefficient, P = C_P rho n^3 D^5
+    j_zero_thrust: jax.Array  # (R,) -, advance ratio where C_T reaches zero
+    j_zero_power: jax.Array  # (R,) -, advance ratio where C_P reaches zero
+    kv_rad: jax.Array  # (R,) rad/s/V, motor speed constant (K_t = 1 / kv_rad in N m/A)
+    resistance: jax.Array  # (R,) ohm, winding (and ESC) resistance
+    no_load_current: jax.Array  # (R,) A
+    inertia: jax.Array  # (R,) kg m^2, rotor bell + propeller about the spin axis
+    current_limit: jax.Array  # (R,) A, ESC current limit
+
+
+@pytree
+class Battery:
+    voltage: jax.Array  # V, open-circuit voltage
+    resistance: jax.Array  # ohm, internal resistance
+
+
+@pytree
 class BodyAero:
     """Fuselage force coefficients (paper Eq. F_f), the same law in both media."""
 
@@ -107,6 +135,8 @@ class VehicleParams:
     wings: WingStrips
     aero: BodyAero
     damping: HydroDamping
+    rotors: Rotors
+    battery: Battery
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
 
@@ -146,6 +176,7 @@ class State:
     quat_be: jax.Array  # (4,) -, unit quaternion [w, x, y, z], body -> inertial
     velocity_b: jax.Array  # (3,) m/s, CG velocity in body axes
     omega_b: jax.Array  # (3,) rad/s, body angular rate
+    rotor_speed: jax.Array  # (R,) rad/s, rotor speeds (positive: thrust along the rotor axis)
 
 
 @pytree
@@ -153,7 +184,18 @@ class Controls:
     """Actuator commands held by the zero-order hold between controller calls."""
 
     wing_angle_rad: jax.Array  # (3,) rad, W1, W2 tilt (gamma_1, gamma_2) and W3 angle
+    throttle: jax.Array  # (R,) -, ESC duty in [0, 1]
 
 
-def zero_controls(dtype=jnp.float64) -> Controls:
-    return Controls(wing_angle_rad=jnp.zeros(3, dtype))
+def zero_controls(n_rotors: int = 2, dtype=jnp.float64) -> Controls:
+    return Controls(wing_angle_rad=jnp.zeros(3, dtype), throttle=jnp.zeros(n_rotors, dtype))
+
+
+def make_state(position_e=(0.0, 0.0, 0.0), euler_zxy=(0.0, 0.0, 0.0), velocity_b=(0.0, 0.0, 0.0),
+               omega_b=(0.0, 0.0, 0.0), rotor_speed=(0.0, 0.0), dtype=jnp.float64) -> State:
+    """A state from the inertial position, ZXY Euler angles [phi, theta, psi] (rad) and rates."""
+    from .frames import quat_from_euler
+
+    phi, theta, psi = (jnp.asarray(a, dtype) for a in euler_zxy)
+    return State(jnp.asarray(position_e, dtype), quat_from_euler(phi, theta, psi), jnp.asarray(velocity_b, dtype),
+                 jnp.asarray(omega_b, dtype), jnp.asarray(rotor_speed, dtype))
