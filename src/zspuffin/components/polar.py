@@ -1,0 +1,70 @@
+"""360-degree airfoil polar tables (shipped as package data) interpolated in JAX.
+
+Tables are generated offline by ``tools/generate_polars.py`` (NeuralFoil through AeroSandbox's
+360-degree blend) on a uniform angle-of-attack grid from -180 to 180 deg and a few Reynolds
+numbers. Lookup is bilinear in (alpha, log10 Re); alpha wraps around, Re is clamped to the
+table's range.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..types import pytree
+
+
+@pytree
+class Polar:
+    alpha_start: jnp.ndarray  # rad, first grid angle (-pi)
+    alpha_step: jnp.ndarray  # rad
+    log10_re: jnp.ndarray  # (m,) Reynolds-number grid, log10
+    cl: jnp.ndarray  # (m, n) lift coefficient
+    cd: jnp.ndarray  # (m, n) drag coefficient
+    cm: jnp.ndarray  # (m, n) quarter-chord pitching moment coefficient (nose-up positive)
+
+
+def load_polar(name: str = "naca0015") -> Polar:
+    path = resources.files("zspuffin") / "vehicles" / "polars" / f"{name}.csv"
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    if lines[0].split(",") != ["alpha_deg", "reynolds", "cl", "cd", "cm"]:
+        raise ValueError(f"{path}: expected the header alpha_deg,reynolds,cl,cd,cm")
+    data = np.loadtxt(lines[1:], delimiter=",")
+    alpha, re = data[:, 0], data[:, 1]
+    res = np.unique(re)
+    alphas = np.unique(alpha)
+    m, n = len(res), len(alphas)
+    if data.shape[0] != m * n or not np.allclose(np.diff(alphas), alphas[1] - alphas[0]):
+        raise ValueError(f"{path}: expected a full uniform (alpha x Re) grid")
+    order = np.lexsort((alpha, re))
+    table = data[order].reshape(m, n, 5)
+    if not (np.isclose(alphas[0], -180.0) and np.isclose(alphas[-1], 180.0)):
+        raise ValueError(f"{path}: alpha must run from -180 to 180 deg")
+    f = lambda x: jnp.asarray(x, jnp.float64)
+    return Polar(f(np.radians(alphas[0])), f(np.radians(alphas[1] - alphas[0])), f(np.log10(res)),
+                 f(table[:, :, 2]), f(table[:, :, 3]), f(table[:, :, 4]))
+
+
+def polar_coefficients(p: Polar, alpha, reynolds):
+    """(C_L, C_D, C_M) at angles of attack alpha (rad, any value) and Reynolds numbers."""
+    n = p.cl.shape[1]
+    m = p.cl.shape[0]
+    a = jnp.mod(alpha - p.alpha_start, 2 * jnp.pi)
+    x = a / p.alpha_step
+    i = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
+    t = x - i
+    lr = jnp.clip(jnp.log10(jnp.maximum(reynolds, 1.0)), p.log10_re[0], p.log10_re[-1])
+    j = jnp.clip(jnp.searchsorted(p.log10_re, lr, side="right") - 1, 0, m - 2)
+    s = (lr - p.log10_re[j]) / (p.log10_re[j + 1] - p.log10_re[j])
+
+    def look(tab):
+        flat = tab.reshape(-1)
+        v00 = flat[j * n + i]
+        v01 = flat[j * n + i + 1]
+        v10 = flat[(j + 1) * n + i]
+        v11 = flat[(j + 1) * n + i + 1]
+        return (1 - s) * ((1 - t) * v00 + t * v01) + s * ((1 - t) * v10 + t * v11)
+
+    return look(p.cl), look(p.cd), look(p.cm)
