@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import jax.numpy as jnp
 
-from .types import Battery, BodyAero, Ellipsoids, HullCells, HydroDamping, Rotors, VehicleParams, WingStrips
+from .types import Battery, BodyAero, Ellipsoids, HullCells, HydroDamping, Rotors, Servos, VehicleParams, WingStrips
 
 SOURCES = ("paper", "datasheet", "estimate")
 CELL_MODELS = ("box-exact", "linear")
@@ -226,6 +226,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     wings, hinges = _wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
     rotors = _rotors(top.sub("rotors"), cg, hinges) if "rotors" in raw else _rotors(None, cg, hinges)
     battery = _battery(top.sub("battery")) if "battery" in raw else dict(voltage=0.0, resistance=0.0)
+    servos = _servos(top.sub("servos")) if "servos" in raw else _servos(None)
 
     # Centre of buoyancy when fully submerged must lie inside the hull.
     vol = np.concatenate([cells["volume"], ellipsoids["volume"], wings["volume"]])
@@ -271,6 +272,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         damping=HydroDamping(linear=f(damping.linear), quadratic=f(damping.quadratic)),
         rotors=Rotors(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in rotors.items()}),
         battery=Battery(**{k: f(v) for k, v in battery.items()}),
+        servos=Servos(**{k: f(v) for k, v in servos.items()}),
         name=name,
         cell_model=cell_model,
     )
@@ -440,6 +442,25 @@ def _battery(sec: _Section):
                resistance=float(sec.param("resistance", "ohm", minimum=0.0)))
     sec.done()
     return out
+
+
+SERVO_FIELDS = {  # field: unit (all must be > 0)
+    "natural_frequency": "rad/s", "damping_ratio": "-", "stall_torque": "N m", "no_load_speed": "rad/s",
+    "inertia": "kg m^2", "travel": "rad",
+}
+
+
+def _servos(sec: _Section | None):
+    """[servos.W1], [servos.W2], [servos.W3]: all three, or none (a vehicle without wing servos)."""
+    if sec is None:
+        return {k: np.ones(3) for k in SERVO_FIELDS}
+    rows = []
+    for name in ("W1", "W2", "W3"):
+        sv = sec.sub(name)
+        rows.append({k: float(sv.param(k, unit, minimum=0.0, exclusive_min=True)) for k, unit in SERVO_FIELDS.items()})
+        sv.done()
+    sec.done()
+    return {k: np.array([r[k] for r in rows]) for k in SERVO_FIELDS}
 
 
 def _rotors(sec: _Section | None, cg, hinges):

@@ -94,6 +94,18 @@ class Rotors:
 
 
 @pytree
+class Servos:
+    """The wing servos of W1, W2, W3 (see components/servo.py)."""
+
+    natural_frequency: jax.Array  # (3,) rad/s, position-loop bandwidth
+    damping_ratio: jax.Array  # (3,) -
+    stall_torque: jax.Array  # (3,) N m
+    no_load_speed: jax.Array  # (3,) rad/s, also the rate limit
+    inertia: jax.Array  # (3,) kg m^2, output side: gear-reflected motor + wing about its hinge
+    travel: jax.Array  # (3,) rad, |angle| limit of the command
+
+
+@pytree
 class Battery:
     voltage: jax.Array  # V, open-circuit voltage
     resistance: jax.Array  # ohm, internal resistance
@@ -137,6 +149,7 @@ class VehicleParams:
     damping: HydroDamping
     rotors: Rotors
     battery: Battery
+    servos: Servos
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
 
