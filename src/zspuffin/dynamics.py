@@ -39,7 +39,6 @@ class Held:
     center_b: jnp.ndarray  # (S, 3) m, strip mid-chord relative to the CG
     chord_b: jnp.ndarray  # (S, 3) unit chord direction (towards the leading edge)
     normal_b: jnp.ndarray  # (S, 3) unit strip normal
-    directions_b: jnp.ndarray  # (2S, 3) [normal_b; chord_b]
     jacobian: jnp.ndarray  # (2S, 6) [[n, r x n]; [c, r x c]]
     jacobian_ext: jnp.ndarray  # (2S, 2, 9): row 0 = [J, 0], row 1 = [0, dir]; one product gives
     # the strip velocities of the body twist and of the (water - wind) difference
@@ -69,7 +68,7 @@ def hold_controls(p: VehicleParams, controls: Controls) -> Held:
     tilt = jnp.concatenate([controls.wing_angle_rad, jnp.zeros((1,), controls.wing_angle_rad.dtype)])[r.part]
     hub = r.hinge_b + rotate_about_axis(r.hub0_b - r.hinge_b, r.hinge_axis_b, tilt)
     axis = rotate_about_axis(r.axis0_b, r.hinge_axis_b, tilt)
-    return Held(center, chord, normal, dirs, jac, ext,
+    return Held(center, chord, normal, jac, ext,
                         jnp.concatenate([center, chord, w.span_axis_b, normal], 0), am.reshape(am.shape[0], 36), hub, axis,
                 controls.throttle)
 
@@ -269,9 +268,9 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
     # ---- fuselage force coefficients (both media, blended density) and water damping
     v_r = v - v_fluid_cg
     f_body, m_body = body_fluid_wrench(p, rho_cg, v_r, om)
-    nu_rw = jnp.concatenate([v - current_b, om])
+    nu_r = jnp.concatenate([v - current_b, om])  # relative to the current
     d = p.damping
-    damp = -fbar * (d.linear + d.quadratic * jnp.abs(nu_rw)) * nu_rw
+    damp = -fbar * (d.linear + d.quadratic * jnp.abs(nu_r)) * nu_r
 
     # ---- wing strips: flat-plate normal drag and skin friction in their local medium.
     # Strip velocities along [normal; chord] = J [v - v_wind; omega] - f (water - wind) . dir
@@ -294,7 +293,6 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
 
     # ---- mass matrix, Coriolis-centripetal terms
     M_A = added_mass_matrix(p, env, wg, im)
-    nu_r = jnp.concatenate([v - current_b, om])
     pa = M_A @ nu_r
     pa1, pa2 = pa[:3], pa[3:]
     c_rb = jnp.concatenate([cross(om, p.mass * v), cross(om, matvec(p.inertia_b, om))])
