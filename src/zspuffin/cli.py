@@ -16,7 +16,7 @@ def _parser():
     run = sub.add_parser("run", help="run a scenario and write its outputs",
                          description="Run a named scenario; writes trajectory.csv, summary.json and PNG plots to --out.")
     run.add_argument("scenario", help="scenario name (see `zspuffin scenarios`)")
-    run.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the scenario's)")
+    run.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds, rounded up to whole control steps (default: the scenario's)")
     run.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="overrides",
                      help="override a parameter: a vehicle-file path (mass.battery.mass=0.25), env.* (env.rho_water=1025, "
                           "env.waves.kind=jonswap, env.waves.hs=0.2) or sim.* (sim.sim_dt=0.0005); repeatable")
