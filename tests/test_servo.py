@@ -59,10 +59,9 @@ def test_beyond_its_torque_limit_the_servo_loses_amplitude_and_lags():
 
 def test_rate_never_exceeds_the_no_load_speed():
     w_free = float(S.no_load_speed[0])
-    x = jnp.zeros((2, 1))
-    peak = 0.0
-    for k in range(3000):  # a large step command
-        x = rk4_step(lambda y, t: jnp.stack(servo_derivative(S, y[0], y[1], jnp.array([1.5]), 0.0)), x, 0.0, 1e-4)
-        peak = max(peak, float(jnp.abs(x[1, 0])))
+    f = lambda y, t: jnp.stack(servo_derivative(S, y[0], y[1], jnp.array([1.5]), 0.0))
+    step = lambda x, k: (rk4_step(f, x, 0.0, 1e-4), x[1, 0])
+    _, rates = jax.jit(lambda x: jax.lax.scan(step, x, jnp.arange(3000)))(jnp.zeros((2, 1)))
+    peak = float(jnp.max(jnp.abs(rates)))  # a large step command
     assert peak <= w_free * (1 + 1e-6)
     assert peak > 0.9 * w_free  # and it does run at about that speed on the way

@@ -215,8 +215,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
 
     mass, cg, inertia = _mass_properties(top.sub("mass"))
     hull_sec = top.sub("hull")
-    cells, ellipsoids, primitives = _hull_elements(hull_sec, cg)
-    cell_model = hull_sec.cell_model
+    cells, ellipsoids, primitives, cell_model = _hull_elements(hull_sec, cg)
     hull_sec.done()
     am = top.sub("added_mass")
     wing_3d = am.param("wing_3d_factor", "-", minimum=0.0, maximum=1.0)
@@ -330,9 +329,11 @@ def _inside(prim, p):
 
 
 def _hull_elements(sec: _Section, cg):
-    """Box primitives -> box cells; ellipsoids -> analytic elements with their added mass."""
+    """Box primitives -> box cells; ellipsoids -> analytic elements with their added mass.
+
+    Returns (cells, ellipsoids, primitives, cell_model)."""
     cell = sec.param("cell_size", "m", (3,), minimum=0.0, exclusive_min=True)
-    sec.cell_model = sec.string("cell_model", CELL_MODELS) if "cell_model" in sec.table else "box-exact"
+    cell_model = sec.string("cell_model", CELL_MODELS) if "cell_model" in sec.table else "box-exact"
     prims = []
     for key, p in sec.subsections():
         shape = p.string("shape", ("ellipsoid", "box"))
@@ -376,7 +377,7 @@ def _hull_elements(sec: _Section, cg):
     cells = dict(center_b=cat(centers, (0, 3)), size=cat(sizes, (0, 3)), volume=cat(volumes, (0,)))
     ellipsoids = {k: (np.asarray(v) if v else np.zeros({"center_b": (0, 3), "semi_axes": (0, 3), "volume": (0,),
                                                       "added_mass": (0, 6, 6)}[k])) for k, v in ell.items()}
-    return cells, ellipsoids, prims
+    return cells, ellipsoids, prims, cell_model
 
 
 # --------------------------------------------------------------------------- wings
