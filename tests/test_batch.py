@@ -57,3 +57,20 @@ def test_float32_batches_run_and_stay_close_to_float64():
     assert tr.final_state.position_e.dtype == jnp.float32
     ref = rollout(P0, ENV, STATES[0], Hold(), U, 0.3)
     np.testing.assert_allclose(tr.final_state.position_e, ref.final_state.position_e, atol=1e-4)
+
+
+def test_unhealthy_initial_state_fails_at_the_start():
+    bad = type(STATES[0])(**{**vars(STATES[0]), "velocity_b": jnp.array([jnp.nan, 0.0, 0.0])})
+    tr = rollout(P0, ENV, bad, Hold(), U, 0.1)
+    assert int(tr.status) == 1 and float(tr.fail_time) == 0.0
+    far = type(STATES[0])(**{**vars(STATES[0]), "position_e": jnp.array([2e4, 0.0, 0.0])})
+    assert int(rollout(P0, ENV, far, Hold(), U, 0.1).status) == 2
+
+
+def test_structural_errors_raise_at_trace_time():
+    import pytest
+
+    with pytest.raises(ValueError, match="whole multiple"):
+        rollout(P0, ENV, STATES[0], Hold(), U, 0.1, 3e-3, 1e-2)
+    with pytest.raises(ValueError, match="must be > 0"):
+        rollout(P0, ENV, STATES[0], Hold(), U, 0.0)

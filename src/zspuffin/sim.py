@@ -97,6 +97,9 @@ def _healthy(state: State, env: Environment):
 
 
 def steps_for(duration: float, sim_dt: float, ctrl_dt: float):
+    """(control steps, physics steps per control step); structural errors raise here, at trace time."""
+    if not (sim_dt > 0 and ctrl_dt > 0 and duration > 0):
+        raise ValueError(f"duration ({duration}), sim_dt ({sim_dt}) and ctrl_dt ({ctrl_dt}) must be > 0")
     sub = round(ctrl_dt / sim_dt)
     if sub < 1 or abs(sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
         raise ValueError(f"ctrl_dt ({ctrl_dt}) must be a whole multiple of sim_dt ({sim_dt})")
@@ -137,7 +140,10 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
         t_fail = jnp.where((status == STATUS_OK) & ~good, t + ctrl_dt, t_fail)
         return (state_out, cs_out, new_status, t_fail), (t + ctrl_dt, state_out, u)
 
-    init = (state0, cs0, jnp.asarray(STATUS_OK, jnp.int32), jnp.asarray(jnp.nan, dtype))
+    # an unhealthy initial state fails at t0 (and stays the "last" state, there being no other)
+    finite0, inside0 = _healthy(state0, env)
+    status0 = jnp.where(~finite0, STATUS_NONFINITE, jnp.where(~inside0, STATUS_OUT_OF_BOUNDS, STATUS_OK)).astype(jnp.int32)
+    init = (state0, cs0, status0, jnp.where(status0 != STATUS_OK, t0, jnp.asarray(jnp.nan, dtype)))
     (final, cs_final, status, t_fail), (times, states, us) = jax.lax.scan(
         control_step, init, jnp.arange(n_ctrl, dtype=dtype))
     _, u0 = controller(inputs, cs0, t0, state0)
