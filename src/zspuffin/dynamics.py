@@ -8,10 +8,11 @@ with nu = [v_b; omega_b] about the CG, nu_r = nu - [v_c; 0] relative to a unifor
 M_A the added-mass matrix of the wetted parts (each element scaled by its wetted fraction),
 C_RB nu = [omega x m v; omega x J omega] and C_A(nu_r) nu_r = [omega x p1; omega x p2 + v_r x p1]
 with [p1; p2] = M_A nu_r (this contains the Munk moment v_r x p1). tau sums one wrench per
-physical effect: gravity, buoyancy, fuselage fluid force, hull damping, wing-strip drag.
+physical effect: gravity, buoyancy, fuselage fluid force, hull damping, wing-strip drag, rotors.
+The rotor speeds are states too (components/rotor.py).
 
-The mass matrix is solved each evaluation (Gauss-Jordan, unrolled for 6x6; it is symmetric
-positive definite). The time derivative of M_A as elements cross the surface is left out
+The mass matrix is solved each evaluation (fraction-free Gauss-Jordan, unrolled for 6x6; it
+is symmetric positive definite). The time derivative of M_A as elements cross the surface is left out
 (no slamming impulse); see docs/model.md.
 """
 
