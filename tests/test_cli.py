@@ -77,3 +77,11 @@ def test_waves_and_current_are_accepted(tmp_path):
                      "--set", "env.waves.kind=jonswap", "--set", "env.waves.hs=0.1", "--set", "env.waves.tp=1.5",
                      "--set", "env.waves.seed=4", "--set", "env.current_e=[0.2, 0, 0]"])
     assert code == 0
+
+
+def test_unwritable_output_folder_is_a_clear_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    code = cli.main(["run", "drop", "--duration", "0.1", "--out", str(blocker / "sub"), "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot write the outputs" in err and "Traceback" not in err

@@ -62,7 +62,11 @@ def main(argv=None) -> int:
         print(f"zspuffin: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     out = Path(args.out)
-    summ = write_outputs(res, out, Path(args.json) if args.json else None, plots=not args.no_plots)
+    try:
+        summ = write_outputs(res, out, Path(args.json) if args.json else None, plots=not args.no_plots)
+    except OSError as e:
+        print(f"zspuffin: error: cannot write the outputs ({e.filename or out}): {e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if not args.quiet:
         fs = summ["final_state"]
         print(f"{res.scenario}: {summ['status']} after {summ['sim_time_s']:.2f} s simulated in {summ['wall_time_s']:.2f} s")
