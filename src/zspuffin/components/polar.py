@@ -54,7 +54,7 @@ def polar_coefficients(p: Polar, alpha, reynolds):
     a = jnp.mod(alpha - p.alpha_start, 2 * jnp.pi)
     x = a / p.alpha_step
     i = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
-    t = x - i
+    t = x - i.astype(x.dtype)
     lr = jnp.clip(jnp.log10(jnp.maximum(reynolds, 1.0)), p.log10_re[0], p.log10_re[-1])
     j = jnp.clip(jnp.searchsorted(p.log10_re, lr, side="right") - 1, 0, m - 2)
     s = (lr - p.log10_re[j]) / (p.log10_re[j + 1] - p.log10_re[j])
