@@ -79,6 +79,8 @@ class Hold:
 
 @pytree
 class Trajectory:
+    """A rollout: states and held controls at every control step, and the run's health."""
+
     time: jax.Array  # (n,) s, at each control step (first row: the initial state)
     state: State  # stacked (n, ...)
     controls: Controls  # stacked (n, ...), the commands applied from that time on

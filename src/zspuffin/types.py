@@ -139,6 +139,8 @@ class HydroDamping:
 
 @pytree
 class VehicleParams:
+    """Everything about one vehicle, in body axes about its CG (built by ``load_vehicle``)."""
+
     mass: jax.Array  # kg
     inertia_b: jax.Array  # (3, 3) kg m^2 about the CG, body axes
     cg_datum: jax.Array  # (3,) m, CG in the vehicle file's datum frame (reporting only)
@@ -170,6 +172,8 @@ class WaveField:
 
 @pytree
 class Environment:
+    """Media, gravity, wind, current, the wave field and the world bounds (``make_environment``)."""
+
     gravity: jax.Array  # m/s^2
     rho_air: jax.Array  # kg/m^3
     rho_water: jax.Array  # kg/m^3
@@ -185,6 +189,8 @@ class Environment:
 # --------------------------------------------------------------------------- state, controls
 @pytree
 class State:
+    """The integrated state of one vehicle (see ``make_state``); a batch stacks each field."""
+
     position_e: jax.Array  # (3,) m, CG in the inertial frame
     quat_be: jax.Array  # (4,) -, unit quaternion [w, x, y, z], body -> inertial
     velocity_b: jax.Array  # (3,) m/s, CG velocity in body axes
@@ -201,6 +207,7 @@ class Controls:
 
 
 def zero_controls(n_rotors: int = 2, dtype=jnp.float64) -> Controls:
+    """Wings at zero angle, rotors off."""
     return Controls(wing_angle_rad=jnp.zeros(3, dtype), throttle=jnp.zeros(n_rotors, dtype))
 
 
