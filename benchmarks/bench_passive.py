@@ -67,6 +67,10 @@ def main():
     run1 = lambda: rollout(p, env, s, Hold(), u, T).status.block_until_ready()
     run1()
     single = T / 1e-3 / best(run1, args.repeats)
+    p_noentry = load_vehicle(overrides={"added_mass.entry_momentum": 0.0})
+    run0 = lambda: rollout(p_noentry, env, s, Hold(), u, T).status.block_until_ready()
+    run0()
+    single_noentry = T / 1e-3 / best(run0, args.repeats)
 
     B = args.batch
     results = {}
@@ -82,6 +86,7 @@ def main():
     print(f"  first compilation, cold cache        {cold:8.2f} s      (target <= 3 s)")
     print(f"  first compilation, persistent cache  {warm:8.2f} s")
     print(f"  single vehicle, float64              {single:10,.0f} RK4 steps/s   (target >= 150,000)")
+    print(f"  ... with entry_momentum = 0          {single_noentry:10,.0f} RK4 steps/s")
     for name, v in results.items():
         print(f"  batch of {B}, {name}             {v:10,.0f} vehicle-steps/s (target >= 1,000,000)")
 

@@ -24,7 +24,7 @@ def body_dict(hull: dict, cell_size, mass_items: dict, wings: dict | None = None
         "mass": mass_items,
         "hull": {"cell_size": P(list(cell_size), "m"), **hull},
         "wings": wings or {},
-        "added_mass": {"wing_3d_factor": P(1.0, "-"), "flat_plate_normal_drag": P(0.0, "-"), "skin_friction": P(0.0, "-")},
+        "added_mass": {"wing_3d_factor": P(1.0, "-"), "entry_momentum": P(1.0, "-"), "flat_plate_normal_drag": P(0.0, "-"), "skin_friction": P(0.0, "-")},
         "aero": {"s_ref": P(0.01, "m^2"), "c_ref": P(0.1, "m"), **ZERO_AERO},
         "damping": {"linear": P([0.0] * 6, "N s/m, N m s"), "quadratic": P([0.0] * 6, "N s^2/m^2, N m s^2")},
     }

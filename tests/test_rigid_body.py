@@ -169,3 +169,19 @@ def test_fluid_force_drag_opposes_and_lift_is_perpendicular_for_any_alpha_beta(s
         # positive incidence (flow from below the nose, |alpha| < 90 deg) lifts towards +z_b
         if 0.05 < alpha < np.pi / 2 - 0.05 and abs(beta) < 1.4:
             assert f_lift[2] > 0
+
+
+def test_water_entry_conserves_momentum_with_the_added_mass():
+    # von Karman: a body entering water (no gravity, no drag) keeps (m + m_a(t)) v constant, so a
+    # sphere that ends fully submerged slows to m v0 / (m + rho V / 2).
+    r, mass, v0 = 0.05, 0.4, -1.0
+    p = sphere_vehicle(r, mass)
+    env = make_environment(gravity=0.0)
+    s = make_state([0, 0, 0.1], velocity=(0.0, 0.0, v0), rotor_speed=())
+    tr = rollout(p, env, s, Hold(), zero_controls(0), 0.3, 1e-4, 1e-2)
+    assert float(tr.final_state.position_e[2]) < -r  # fully under
+    V = 4 / 3 * np.pi * r**3
+    assert float(tr.final_state.velocity_b[2]) == pytest.approx(mass * v0 / (mass + RHO * V / 2), rel=1e-3)
+    # leaving the entry momentum out keeps v0 and so gains kinetic energy (the documented alternative)
+    p0 = type(p)(**{**vars(p), "entry_momentum": jnp.asarray(0.0), "water_entry": False})
+    assert float(rollout(p0, env, s, Hold(), zero_controls(0), 0.3, 1e-4, 1e-2).final_state.velocity_b[2]) == pytest.approx(v0)

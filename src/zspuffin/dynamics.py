@@ -12,8 +12,8 @@ physical effect: gravity, buoyancy, fuselage fluid force, hull damping, wing-str
 The rotor speeds are states too (components/rotor.py).
 
 The mass matrix is solved each evaluation (fraction-free Gauss-Jordan, unrolled for 6x6; it
-is symmetric positive definite). The time derivative of M_A as elements cross the surface is left out
-(no slamming impulse); see docs/model.md.
+is symmetric positive definite). Entering elements take their added-mass momentum from the
+body (von Karman water entry, added_mass.entry_momentum); see docs/model.md.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from . import environment as envm
 from .frames import R_from_quat, cross, matTvec, matvec, quat_derivative, rotate_about_axis
 from .components.rotor import rotor_speed_derivative
-from .types import Controls, Environment, State, VehicleParams, pytree
+from .types import Controls, Environment, State, VehicleParams, pytree, replace
 
 EPS_SPEED = 1e-6  # m/s, regularises directions of zero relative velocity
 
@@ -84,6 +84,8 @@ class Immersion:
     submerged_volume: jnp.ndarray  # m^3
     buoyancy_moment_arm_b: jnp.ndarray  # (3,) m^4: sum of submerged volume x position (body)
     hull_fraction: jnp.ndarray  # volume-weighted wetted fraction of the whole vehicle
+    strip_density: jnp.ndarray  # (S,) 1/m, d(strip_fraction)/d(surface height over the strip)
+    ellipsoid_density: jnp.ndarray  # (E,) 1/m, the same for the ellipsoids
 
 
 def _surface(env, pos, R, center_b, z, t):
@@ -96,10 +98,13 @@ def _surface(env, pos, R, center_b, z, t):
 
 
 def _box_fraction(p, z, eta, widths):
-    """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3)."""
+    """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3),
+    and its derivative with respect to the surface height (1/m)."""
     if p.cell_model == "linear":
-        return envm.wetted_fraction(z, eta, jnp.sum(widths, -1))
-    return envm.box_wetted_fraction(z, eta, widths)
+        extent = jnp.sum(widths, -1)
+        f = envm.wetted_fraction(z, eta, extent)
+        return f, jnp.where((f > 0) & (f < 1), 1.0 / extent, 0.0)
+    return envm.box_wetted_fraction(z, eta, widths, with_density=True)
 
 
 def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=None) -> Immersion:
@@ -108,22 +113,27 @@ def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=N
     pos = state.position_e
     hull, w = p.hull, p.wings
     # box cells
-    z_c = pos[2] + hull.center_b @ ez_b
-    f_cell = _box_fraction(p, z_c, _surface(env, pos, R, hull.center_b, z_c, t), hull.size * jnp.abs(ez_b))
+    if hull.volume.shape[0] > 0:  # static: box cells
+        z_c = pos[2] + hull.center_b @ ez_b
+        f_cell, _ = _box_fraction(p, z_c, _surface(env, pos, R, hull.center_b, z_c, t), hull.size * jnp.abs(ez_b))
+    else:
+        f_cell = jnp.zeros_like(hull.volume)
     # wing strips: one product gives heights and the vertical projections of the edges
     n = w.chord.shape[0]
     proj = wg.projections @ ez_b
     z_s = pos[2] + proj[:n]
     widths = jnp.stack([w.chord * jnp.abs(proj[n:2 * n]), w.span * jnp.abs(proj[2 * n:3 * n]),
                         w.thickness_eq * jnp.abs(proj[3 * n:])], -1)
-    f_strip = _box_fraction(p, z_s, _surface(env, pos, R, wg.center_b, z_s, t), widths)
-    f_ell, c_ell = ellipsoid_slice(p.ellipsoids, env, pos, R, t)
+    f_strip, d_strip = _box_fraction(p, z_s, _surface(env, pos, R, wg.center_b, z_s, t), widths)
+    f_ell, c_ell, d_ell = ellipsoid_slice(p.ellipsoids, env, pos, R, t)
     v_cell = f_cell * hull.volume
     v_strip = f_strip * w.volume
     v_ell = f_ell * p.ellipsoids.volume
     vol = jnp.sum(v_cell) + jnp.sum(v_strip) + jnp.sum(v_ell)
-    arm = v_cell @ hull.center_b + v_strip @ wg.center_b + v_ell @ c_ell
-    return Immersion(f_cell, f_ell, f_strip, vol, arm, vol / full_volume(p))
+    arm = v_strip @ wg.center_b + jnp.sum(v_ell[:, None] * c_ell, 0)
+    if hull.volume.shape[0] > 0:
+        arm = arm + v_cell @ hull.center_b
+    return Immersion(f_cell, f_ell, f_strip, vol, arm, vol / full_volume(p), d_strip, d_ell)
 
 
 def full_volume(p: VehicleParams):
@@ -144,16 +154,20 @@ def ellipsoid_slice(el, env, pos, R, t):
     eta = _surface(env, pos, R, el.center_b, z, t)
     g = el.semi_axes * R[2]
     ell = jnp.sqrt(jnp.sum(g * g, -1))
-    frac, depth = envm.ball_cap((eta - z) / ell)
+    frac, depth, dfrac_ds = envm.ball_cap((eta - z) / ell)
+    density = dfrac_ds / ell  # d(frac)/d(eta)
     centroid = el.center_b - el.semi_axes * (g / ell[:, None]) * depth[:, None]
-    return frac, centroid
+    return frac, centroid, density
 
 
 def added_mass_matrix(p: VehicleParams, env: Environment, wg: Held, im: Immersion):
-    """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted parts."""
+    """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted parts.
+
+    The fractions may carry a leading axis (several sets at once): the result is then (..., 6, 6).
+    """
     scale = env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
     flat = im.strip_fraction @ wg.added_mass_b + im.ellipsoid_fraction @ p.ellipsoids.added_mass.reshape(-1, 36)
-    return scale * flat.reshape(6, 6)
+    return scale * flat.reshape(flat.shape[:-1] + (6, 6))
 
 
 def rigid_body_mass_matrix(p: VehicleParams):
@@ -224,7 +238,7 @@ def rotor_wrench(p: VehicleParams, env: Environment, state: State, wg: Held, t, 
     wind_b = matTvec(R, env.wind_e) if wind_b is None else wind_b
     current_b = matTvec(R, env.current_e) if current_b is None else current_b
     rot, om = p.rotors, state.omega_b
-    z_hub = state.position_e[2] + wg.rotor_hub_b @ R[2]
+    z_hub = state.position_e[2] + jnp.sum(wg.rotor_hub_b * R[2], -1)
     eta = _surface(env, state.position_e, R, wg.rotor_hub_b, z_hub, t)
     f_hub = envm.sphere_wetted_fraction(z_hub, eta, rot.diameter / 2)
     v_hub = state.velocity_b + cross(om, wg.rotor_hub_b) - (wind_b + f_hub[:, None] * (current_b - wind_b))
@@ -239,6 +253,31 @@ def rotor_wrench(p: VehicleParams, env: Environment, state: State, wg: Held, t, 
     if details:
         return wrench, accel, RotorOutputs(thrust, tau_m, current, v_bat, f_hub)
     return wrench, accel
+
+
+def entering_rates(p: VehicleParams, env: Environment, state: State, wg: Held, im: Immersion, R, t) -> Immersion:
+    """Rates at which strips and ellipsoids are entering the water (1/s; leaving counts 0).
+
+    d(fraction)/dt = d(fraction)/d(eta) * (eta' - z'), with z' the vertical speed of the
+    element's centre (body motion incl. rotation) and eta' the local surface rise. The change
+    of an element's vertical extent as it rotates is left out. Returned as an Immersion whose
+    fractions are these rates, so that ``added_mass_matrix`` turns them into d(M_A)/dt.
+    """
+    ez_b = R[2]
+    v, om = state.velocity_b, state.omega_b
+    # vertical speed of a body point r: (v + omega x r) . e_z = v . e_z + r . (e_z x omega)
+    v_up, spin_up = jnp.sum(v * ez_b), cross(ez_b, om)
+
+    def rate(center_b, density):
+        z_dot = v_up + jnp.sum(center_b * spin_up, -1)
+        if env.waves.amplitude.shape[0] > 0:  # static
+            x = state.position_e[0] + center_b @ R[0]
+            y = state.position_e[1] + center_b @ R[1]
+            z_dot = z_dot - envm.surface_elevation_rate(env, x, y, t)
+        return jnp.maximum(-density * z_dot, 0.0)
+
+    return replace(im, strip_fraction=rate(wg.center_b, im.strip_density),
+                   ellipsoid_fraction=rate(p.ellipsoids.center_b, im.ellipsoid_density))
 
 
 def derivative(p: VehicleParams, env: Environment, state: State, controls: Controls, t) -> State:
@@ -293,14 +332,25 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
     tau = jnp.concatenate([f_grav + f_buoy + f_body, m_buoy + m_body]) + wrench_wing + rot_wrench + damp
 
     # ---- mass matrix, Coriolis-centripetal terms
-    M_A = added_mass_matrix(p, env, wg, im)
-    pa = M_A @ nu_r
+    # M_A and the entering part of d(M_A)/dt in one product; the latter takes the entering
+    # fluid's momentum from the body (von Karman water entry), scaled by entry_momentum
+    if p.water_entry:  # static
+        rates = entering_rates(p, env, state, wg, im, R, t)
+    else:
+        rates = replace(im, strip_fraction=jnp.zeros_like(im.strip_fraction),
+                        ellipsoid_fraction=jnp.zeros_like(im.ellipsoid_fraction))
+    both = added_mass_matrix(p, env, wg, replace(
+        im, strip_fraction=jnp.stack([im.strip_fraction, rates.strip_fraction]),
+        ellipsoid_fraction=jnp.stack([im.ellipsoid_fraction, rates.ellipsoid_fraction])))
+    M_A = both[0]
+    # current constant in E: d/dt(v_c in body) = -omega x v_c, so M_A nu_r_dot adds M_A [omega x v_c; 0]
+    twists = jnp.stack([nu_r, jnp.concatenate([cross(om, current_b), jnp.zeros_like(om)])], 1)
+    products = both.reshape(12, 6) @ twists
+    pa, dcur, slam = products[:6, 0], products[:6, 1], -p.entry_momentum * products[6:, 0]
     pa1, pa2 = pa[:3], pa[3:]
     c_rb = jnp.concatenate([cross(om, p.mass * v), cross(om, matvec(p.inertia_b, om))])
     c_a = jnp.concatenate([cross(om, pa1), cross(om, pa2) + cross(nu_r[:3], pa1)])
-    # current constant in E: d/dt(v_c in body) = -omega x v_c, so M_A nu_r_dot adds this term
-    dcur = M_A[:, :3] @ cross(om, current_b)
-    nu_dot = solve_spd(rigid_body_mass_matrix(p) + M_A, tau - c_rb - c_a - dcur)
+    nu_dot = solve_spd(rigid_body_mass_matrix(p) + M_A, tau + slam - c_rb - c_a - dcur)
 
     return State(
         position_e=matvec(R, v),

@@ -144,14 +144,21 @@ def wetted_fraction(z_center, eta, vertical_extent):
     return jnp.clip((eta - z_center) / vertical_extent + 0.5, 0.0, 1.0)
 
 
+def surface_elevation_rate(env: Environment, x, y, t):
+    """d(eta)/dt at fixed (x, y), in m/s."""
+    w = env.waves
+    return jnp.sum(w.amplitude * w.omega * jnp.sin(_wave_arg(w, x, y, t)), axis=-1)
+
+
 def ball_cap(s):
     """Unit ball cut by a plane at signed distance s above its centre (wet below the plane).
 
     Returns (volume fraction h^2 (3 - h) / 4, depth of the wet part's centroid below the
-    centre 3 (2 - h)^2 / (4 (3 - h))) with h = clip(1 + s, 0, 2) the wet cap's height.
+    centre 3 (2 - h)^2 / (4 (3 - h)), d(fraction)/ds = 3 h (2 - h) / 4) with
+    h = clip(1 + s, 0, 2) the wet cap's height.
     """
     h = jnp.clip(1.0 + s, 0.0, 2.0)
-    return h * h * (3.0 - h) / 4.0, 3.0 * (2.0 - h) ** 2 / (4.0 * (3.0 - h))
+    return h * h * (3.0 - h) / 4.0, 3.0 * (2.0 - h) ** 2 / (4.0 * (3.0 - h)), 0.75 * h * (2.0 - h)
 
 
 def sphere_wetted_fraction(z_center, eta, radius):
@@ -159,7 +166,7 @@ def sphere_wetted_fraction(z_center, eta, radius):
     return ball_cap((eta - z_center) / radius)[0]
 
 
-def box_wetted_fraction(z_center, eta, widths):
+def box_wetted_fraction(z_center, eta, widths, with_density=False):
     """Exact share of a box under a flat surface: the CDF of a sum of three uniforms.
 
     A box cell whose edges project onto the vertical with lengths ``widths`` (..., 3)
@@ -167,6 +174,7 @@ def box_wetted_fraction(z_center, eta, widths):
     volume below the surface, X_i uniform on [-w_i/2, w_i/2]. Written piecewise (widths
     sorted, a >= b >= c) so that it stays well conditioned when edges are level (b, c -> 0);
     boxes tiling a body then give its exact submerged volume at any attitude.
+    With ``with_density`` also returns d(share)/d(eta), the PDF of that sum (1/m).
     """
     w0, w1, w2 = widths[..., 0], widths[..., 1], widths[..., 2]
     a = jnp.maximum(jnp.maximum(w0, w1), w2)
@@ -187,7 +195,16 @@ def box_wetted_fraction(z_center, eta, widths):
         k_end = 0.5 * (b + c) + (y - b - c)
         return jnp.where(y <= c, k_c, jnp.where(y <= b, k_mid, jnp.where(y <= b + c, k_top, k_end)))
 
-    return jnp.clip((K(x) - K(x - a)) / a, 0.0, 1.0)
+    frac = jnp.clip((K(x) - K(x - a)) / a, 0.0, 1.0)
+    if not with_density:
+        return frac
+
+    def G(y):  # CDF of U(0, b) + U(0, c)
+        y = jnp.clip(y, 0.0, b + c)
+        r = b + c - y
+        return jnp.where(y <= c, y * y / (2 * b * c), jnp.where(y <= b, (y - 0.5 * c) / b, 1.0 - r * r / (2 * b * c)))
+
+    return frac, (G(x) - G(x - a)) / a
 
 
 def blend_density(env: Environment, frac):

@@ -219,6 +219,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     hull_sec.done()
     am = top.sub("added_mass")
     wing_3d = am.param("wing_3d_factor", "-", minimum=0.0, maximum=1.0)
+    entry_momentum = am.param("entry_momentum", "-", minimum=0.0, maximum=1.0)
     cd_normal = am.param("flat_plate_normal_drag", "-", minimum=0.0)
     cf = am.param("skin_friction", "-", minimum=0.0)
     am.done()
@@ -269,11 +270,13 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         wings=WingStrips(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in wings.items()}),
         aero=BodyAero(**{k: f(v) for k, v in vars(aero).items()}),
         damping=HydroDamping(linear=f(damping.linear), quadratic=f(damping.quadratic)),
+        entry_momentum=f(entry_momentum),
         rotors=Rotors(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in rotors.items()}),
         battery=Battery(**{k: f(v) for k, v in battery.items()}),
         servos=Servos(**{k: f(v) for k, v in servos.items()}),
         name=name,
         cell_model=cell_model,
+        water_entry=bool(entry_momentum > 0),
     )
 
 

@@ -149,11 +149,13 @@ class VehicleParams:
     wings: WingStrips
     aero: BodyAero
     damping: HydroDamping
+    entry_momentum: jax.Array  # -, share of entering added-mass momentum taken from the body
     rotors: Rotors
     battery: Battery
     servos: Servos
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
+    water_entry: bool = _static(True)  # compute the entry momentum term (False when entry_momentum = 0)
 
 
 # --------------------------------------------------------------------------- environment
