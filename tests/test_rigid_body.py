@@ -185,3 +185,20 @@ def test_water_entry_conserves_momentum_with_the_added_mass():
     # leaving the entry momentum out keeps v0 and so gains kinetic energy (the documented alternative)
     p0 = type(p)(**{**vars(p), "entry_momentum": jnp.asarray(0.0), "water_entry": False})
     assert float(rollout(p0, env, s, Hold(), zero_controls(0), 0.3, 1e-4, 1e-2).final_state.velocity_b[2]) == pytest.approx(v0)
+
+
+def test_entry_wrench_is_the_rate_of_added_mass_times_the_twist():
+    from zspuffin.dynamics import entry_wrench
+    from zspuffin.params import load_vehicle
+    from zspuffin.types import replace
+
+    p, env = load_vehicle(), make_environment()
+    wg = hold_controls(p, zero_controls())
+    s = make_state([0, 0, 0.0], (0.2, 0.3, 0.1))
+    im = immersion(p, env, s, wg, 0.0)
+    rng = np.random.default_rng(1)
+    rates = replace(im, strip_fraction=jnp.asarray(rng.uniform(0, 3, im.strip_fraction.shape)),
+                    ellipsoid_fraction=jnp.asarray(rng.uniform(0, 3, im.ellipsoid_fraction.shape)))
+    nu = jnp.asarray(rng.normal(size=6))
+    np.testing.assert_allclose(entry_wrench(p, env, wg, rates, nu), -added_mass_matrix(p, env, wg, rates) @ nu,
+                               rtol=1e-12, atol=1e-12)

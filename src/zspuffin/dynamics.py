@@ -280,6 +280,22 @@ def entering_rates(p: VehicleParams, env: Environment, state: State, wg: Held, i
                    ellipsoid_fraction=rate(p.ellipsoids.center_b, im.ellipsoid_density))
 
 
+def entry_wrench(p: VehicleParams, env: Environment, wg: Held, rates: Immersion, nu_r):
+    """-entry_momentum * dM_A/dt nu_r for the entering rates (von Karman water entry).
+
+    Equal to ``-k added_mass_matrix(p, env, wg, rates) @ nu_r``, written per strip as
+    m g (g . nu_r) + I e (e . nu_r) (g = [n; r x n], e = [0; span]) to skip the 6x6 assembly.
+    """
+    scale = env.rho_water / 1000.0
+    n = p.wings.chord.shape[0]
+    g = wg.jacobian[:n]  # [normal, r x normal] of each strip
+    om = nu_r[3:]
+    a = scale * rates.strip_fraction * p.wings.added_mass_normal * (g @ nu_r)
+    b = scale * rates.strip_fraction * p.wings.added_inertia_pitch * (p.wings.span_axis_b @ om)
+    ell = jnp.sum((scale * rates.ellipsoid_fraction)[:, None, None] * p.ellipsoids.added_mass, 0) @ nu_r
+    return -p.entry_momentum * (a @ g + jnp.concatenate([jnp.zeros_like(om), b @ p.wings.span_axis_b]) + ell)
+
+
 def derivative(p: VehicleParams, env: Environment, state: State, controls: Controls, t) -> State:
     """d(state)/dt: a pure function of (params, environment, state, controls, time)."""
     return derivative_held(p, env, state, hold_controls(p, controls), t)
@@ -334,19 +350,14 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
     # ---- mass matrix, Coriolis-centripetal terms
     # M_A and the entering part of d(M_A)/dt in one product; the latter takes the entering
     # fluid's momentum from the body (von Karman water entry), scaled by entry_momentum
-    if p.water_entry:  # static
-        rates = entering_rates(p, env, state, wg, im, R, t)
-    else:
-        rates = replace(im, strip_fraction=jnp.zeros_like(im.strip_fraction),
-                        ellipsoid_fraction=jnp.zeros_like(im.ellipsoid_fraction))
-    both = added_mass_matrix(p, env, wg, replace(
-        im, strip_fraction=jnp.stack([im.strip_fraction, rates.strip_fraction]),
-        ellipsoid_fraction=jnp.stack([im.ellipsoid_fraction, rates.ellipsoid_fraction])))
-    M_A = both[0]
+    M_A = added_mass_matrix(p, env, wg, im)
     # current constant in E: d/dt(v_c in body) = -omega x v_c, so M_A nu_r_dot adds M_A [omega x v_c; 0]
     twists = jnp.stack([nu_r, jnp.concatenate([cross(om, current_b), jnp.zeros_like(om)])], 1)
-    products = both.reshape(12, 6) @ twists
-    pa, dcur, slam = products[:6, 0], products[:6, 1], -p.entry_momentum * products[6:, 0]
+    products = M_A @ twists
+    pa, dcur = products[:, 0], products[:, 1]
+    slam = jnp.zeros_like(pa)
+    if p.water_entry:  # static: entering elements take their added-mass momentum from the body
+        slam = entry_wrench(p, env, wg, entering_rates(p, env, state, wg, im, R, t), nu_r)
     pa1, pa2 = pa[:3], pa[3:]
     c_rb = jnp.concatenate([cross(om, p.mass * v), cross(om, matvec(p.inertia_b, om))])
     c_a = jnp.concatenate([cross(om, pa1), cross(om, pa2) + cross(nu_r[:3], pa1)])
