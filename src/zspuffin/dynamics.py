@@ -52,7 +52,9 @@ class Held:
 
 def hold_controls(p: VehicleParams, controls: Controls) -> Held:
     w = p.wings
-    angle = jnp.concatenate([controls.wing_angle_rad, jnp.zeros((1,), controls.wing_angle_rad.dtype)])[w.part]
+    # wing angles by part index [W1, W2, W3, fixed = 0]; strips and rotors pick theirs
+    angles = jnp.concatenate([controls.wing_angle_rad, jnp.zeros((1,), controls.wing_angle_rad.dtype)])
+    angle = angles[w.part]
     center = w.hinge_b + rotate_about_axis(w.center0_b - w.hinge_b, w.hinge_axis_b, angle)
     chord = rotate_about_axis(w.chord_axis0_b, w.hinge_axis_b, angle)
     normal = rotate_about_axis(w.normal_axis0_b, w.hinge_axis_b, angle)
@@ -66,12 +68,11 @@ def hold_controls(p: VehicleParams, controls: Controls) -> Held:
     z6, z3 = jnp.zeros_like(jac), jnp.zeros_like(dirs)
     ext = jnp.stack([jnp.concatenate([jac, z3], -1), jnp.concatenate([z6, dirs], -1)], 1)
     r = p.rotors
-    tilt = jnp.concatenate([controls.wing_angle_rad, jnp.zeros((1,), controls.wing_angle_rad.dtype)])[r.part]
+    tilt = angles[r.part]
     hub = r.hinge_b + rotate_about_axis(r.hub0_b - r.hinge_b, r.hinge_axis_b, tilt)
     axis = rotate_about_axis(r.axis0_b, r.hinge_axis_b, tilt)
-    return Held(center, chord, normal, jac, ext,
-                        jnp.concatenate([center, chord, w.span_axis_b, normal], 0), am.reshape(am.shape[0], 36), hub, axis,
-                controls.throttle)
+    return Held(center, chord, normal, jac, ext, jnp.concatenate([center, chord, w.span_axis_b, normal], 0),
+                am.reshape(am.shape[0], 36), hub, axis, controls.throttle)
 
 
 @pytree

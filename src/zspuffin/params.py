@@ -434,10 +434,8 @@ def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
             out["cd_normal"].append(float(cd_normal))
             out["cf_chord"].append(float(cf))
     sec.done()
-    if not out["part"]:  # a vehicle without lifting surfaces (test bodies): empty arrays
-        vec = {"hinge_b", "hinge_axis_b", "center0_b", "chord_axis0_b", "normal_axis0_b", "span_axis_b"}
-        return {k: np.zeros((0, 3) if k in vec else (0,), int if k == "part" else float) for k in out}, hinges
-    return {k: np.asarray(v) for k, v in out.items()}, hinges
+    vec = {"hinge_b", "hinge_axis_b", "center0_b", "chord_axis0_b", "normal_axis0_b", "span_axis_b"}
+    return _element_arrays(out, vec), hinges
 
 
 # --------------------------------------------------------------------------- propulsion
@@ -501,8 +499,13 @@ def _rotors(sec: _Section | None, cg, hinges):
         r.done()
     if sec is not None:
         sec.done()
-    vec = {"hinge_b", "hinge_axis_b", "hub0_b", "axis0_b"}
-    return {k: (np.asarray(v) if v else np.zeros((0, 3) if k in vec else (0,), int if k == "part" else float))
+    return _element_arrays(out, {"hinge_b", "hinge_axis_b", "hub0_b", "axis0_b"})
+
+
+def _element_arrays(out: dict, vector_keys: set):
+    """Lists of per-element values -> arrays; a vehicle without such elements gets empty arrays
+    of the right shape ((0, 3) for the vector fields, int for the part index)."""
+    return {k: (np.asarray(v) if v else np.zeros((0, 3) if k in vector_keys else (0,), int if k == "part" else float))
             for k, v in out.items()}
 
 
