@@ -17,13 +17,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 reproduce: $(STAMP)
-	$(BIN)/zspuffin run drop --out $(OUT)/drop
-	$(BIN)/zspuffin run release-submerged --out $(OUT)/release-submerged
-	$(BIN)/zspuffin run cpg-transitions --out $(OUT)/cpg-transitions
-	$(BIN)/zspuffin run vectored-propulsion --out $(OUT)/vectored-propulsion
-	$(BIN)/zspuffin run water-exit --out $(OUT)/water-exit
-	$(BIN)/zspuffin run water-entry --out $(OUT)/water-entry
-	for s in flapping-test1 flapping-test2 flapping-yaw-x1 flapping-yaw-x2; do $(BIN)/zspuffin run $$s --out $(OUT)/$$s || exit $$?; done
+	$(BIN)/zspuffin reproduce --out $(OUT)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

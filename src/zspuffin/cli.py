@@ -1,5 +1,6 @@
 """Command line: ``zspuffin run SCENARIO ...``, ``zspuffin scenarios``, ``zspuffin rotors``,
-``zspuffin trim`` and ``zspuffin export-firmware``."""
+``zspuffin trim``, ``zspuffin calibrate``, ``zspuffin reproduce`` and
+``zspuffin export-firmware``."""
 
 from __future__ import annotations
 
@@ -55,6 +56,14 @@ def _parser():
     cal.add_argument("--out", default="zs_puffin_calibrated.toml", metavar="FILE", help="calibrated vehicle file to write")
     cal.add_argument("--max-evals", type=int, default=40, metavar="N", help="most residual evaluations (default 40)")
     cal.add_argument("--json", default=None, metavar="FILE", help="also write the fit report as JSON")
+    rep = sub.add_parser("reproduce", help="run the paper's experiments; results.json, figures and report.html",
+                         description="Run every experiment scenario of the paper (and the extra checks) in one process, "
+                                     "a level-flight trim sweep, the paper-style figures and a self-contained HTML "
+                                     "report; each scenario's outputs go to DIR/NAME/. Exit 3 if any step failed "
+                                     "(the others' results are still written).")
+    rep.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    _vehicle_options(rep, None)
+    rep.add_argument("--quiet", action="store_true", help="no progress bar, no table on stdout")
     fw = sub.add_parser("export-firmware", help="write the firmware's C parameter header",
                         description="Write zsp_params.h (gaits, gains, controller rate, servo mapping) for the C core "
                                     "in firmware/core, from a scenario's CPG or from the controller file's gaits.")
@@ -89,6 +98,8 @@ def main(argv=None) -> int:
         return _trim(args)
     if args.command == "calibrate":
         return _calibrate(args)
+    if args.command == "reproduce":
+        return _reproduce(args)
 
     try:
         res = run_scenario(args.scenario, duration=args.duration, vehicle=args.vehicle,
@@ -230,6 +241,25 @@ def _calibrate(args) -> int:
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     return 0
 
+
+def _reproduce(args) -> int:
+    from .reproduce import ReproduceError, print_table, print_timing, reproduce
+
+    try:
+        results = reproduce(args.out, vehicle=args.vehicle, progress=not args.quiet, quiet=args.quiet)
+    except ReproduceError as e:
+        print(f"zspuffin: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not args.quiet:
+        print_table(results)
+        print()
+        print_timing(results)
+        print(f"results in {Path(args.out) / 'results.json'}, report in {Path(args.out) / 'report.html'}")
+    if not results["run"]["ok"]:
+        for p in results["run"]["problems"]:
+            print(f"zspuffin: failed: {p}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    return 0
 
 def _export_firmware(args) -> int:
     from .control.firmware import ExportError, export_firmware

@@ -50,3 +50,64 @@ def plot_run(columns: dict[str, np.ndarray], out_dir: Path, title: str, extra_gr
         plt.close(fig)
         written.append(path)
     return written
+
+
+def _mark_events(ax, events, label: bool):
+    for te, text in events:
+        ax.axvline(te, color="0.35", ls="--", lw=0.8)
+        if label:
+            ax.annotate(text, (te, 1.02), xycoords=("data", "axes fraction"), rotation=30, fontsize=6.5,
+                        va="bottom", ha="left", color="0.25")
+
+
+def plot_cpg_outputs(time, theta, events, path: Path, title: str = "CPG oscillator outputs") -> Path:
+    """Paper Fig. 6 style: the three oscillator outputs theta_1..3 (rad) over time, one panel each,
+    stacked, with the gait switches ``events`` = ((time s, gait name), ...) dashed and labelled."""
+    plt = _figure()
+    t, theta = np.asarray(time), np.asarray(theta)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 6.2), dpi=110, sharex=True)
+    colours = ("tab:blue", "tab:orange", "tab:green")
+    for i, ax in enumerate(axes):
+        ax.plot(t, theta[:, i], color=colours[i], lw=1.0)
+        _mark_events(ax, events, label=i == 0)
+        ax.set_ylabel(f"$\\theta_{i + 1}$ (rad)")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlim(float(t[0]), float(t[-1]))
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_swimming_attitude(runs: dict, path: Path, steady_from_s: float | None = None,
+                           title: str = "Flapping swimming tests: pitch, roll and yaw rate") -> Path:
+    """Paper Fig. 9 style: one panel per run, stacked; pitch and roll (deg, left axis) and yaw
+    rate (deg/s, right axis) over time. ``runs`` maps a label to a dict with ``time_s``,
+    ``pitch_deg``, ``roll_deg`` and ``yaw_rate_dps`` arrays; the start of the steady part (if
+    given) is marked."""
+    plt = _figure()
+    n = max(len(runs), 1)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 0.6), dpi=110, sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for ax, (label, r) in zip(axes, runs.items()):
+        t = np.asarray(r["time_s"])
+        ax.plot(t, r["pitch_deg"], color="tab:blue", lw=0.9, label="pitch")
+        ax.plot(t, r["roll_deg"], color="tab:orange", lw=0.9, label="roll")
+        ax.set_ylabel("angle (deg)")
+        ax.grid(True, alpha=0.3)
+        right = ax.twinx()
+        right.plot(t, r["yaw_rate_dps"], color="tab:green", lw=0.8, alpha=0.85, label="yaw rate")
+        right.set_ylabel("yaw rate (deg/s)", color="tab:green")
+        if steady_from_s is not None and t[-1] > steady_from_s:
+            ax.axvline(steady_from_s, color="0.35", ls=":", lw=0.9)
+        ax.set_title(label, fontsize=9, loc="left")
+        lines = ax.get_lines()[:2] + right.get_lines()[:1]
+        ax.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=7, ncol=3)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,442 @@
+"""``zspuffin reproduce``: the paper's experiments in one process, results.json, figures, report.
+
+Runs every experiment scenario of the paper (issue 5) and a few physical checks, each written to
+``DIR/NAME/`` by :func:`zspuffin.output.write_outputs`; a level-flight trim sweep; the figures
+in the style of the paper's Fig. 6 (CPG oscillator outputs) and Fig. 9 (attitude of the four
+flapping tests) in ``DIR/figures/``; ``DIR/results.json`` and a self-contained
+``DIR/report.html``. A scenario that fails (diverges, raises) is recorded with its status and
+the others go on; :func:`reproduce` reports whether everything succeeded.
+
+Measured values come only from the calibration targets file (the paper's two calibration
+figures); every other simulated figure is a prediction (or, for the extra scenarios, a check).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import platform
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+# The paper's experiments (issue 5), then the blueprint mission when it exists, then checks of
+# the physics that the paper has no experiment for.
+EXPERIMENTS = ("water-exit", "vectored-propulsion", "flapping-test1", "flapping-test2", "flapping-yaw-x1",
+               "flapping-yaw-x2", "cpg-transitions")
+BLUEPRINT = "blueprint"
+CHECKS = ("drop", "release-submerged", "water-entry")
+FLAPPING = ("flapping-test1", "flapping-test2", "flapping-yaw-x1", "flapping-yaw-x2")
+TRIM_SPEEDS = tuple(float(v) for v in range(16, 31, 2))  # m/s: about 2.5 s on the 2-core machine
+
+SWIM = ("mean_speed_mps", "pitch_mean_deg", "pitch_range_deg", "roll_mean_deg", "roll_range_deg")
+# the metrics the table shows, per scenario (all of them are in results.json)
+TABLE_METRICS = {
+    "water-exit": ("t_exit_start_s", "t_exit_clear_s", "t_vertical_flight_s", "final_nose_up_deg"),
+    "vectored-propulsion": SWIM + ("time_for_timed_distance_s",),
+    "flapping-test1": SWIM, "flapping-test2": SWIM,
+    "flapping-yaw-x1": SWIM + ("yaw_rate_mean_dps", "yaw_rate_peak_hz"),
+    "flapping-yaw-x2": SWIM + ("yaw_rate_mean_dps", "yaw_rate_peak_hz"),
+    "cpg-transitions": ("max_theta_jump_rad", "theta_jump_bound_rad", "max_theta_rate_jump_rad_s",
+                        "theta_rate_jump_bound_rad_s", "within_bounds", "max_abs_roll_deg", "max_abs_pitch_deg"),
+    "drop": ("submerged_volume_m3", "weight_equivalent_volume_m3", "cb_above_cg_m", "settle_time_s"),
+    "release-submerged": ("submerged_volume_m3", "weight_equivalent_volume_m3", "settle_time_s", "max_cg_height_m"),
+    "water-entry": ("final_submerged_volume_m3", "weight_equivalent_volume_m3", "min_cg_height_m", "final_speed_mps"),
+}
+# metrics of the controller itself (not of the vehicle's physics): checks, not predictions
+CONTROLLER_CHECKS = {"max_theta_jump_rad", "theta_jump_bound_rad", "max_theta_rate_jump_rad_s",
+                     "theta_rate_jump_bound_rad_s", "within_bounds"}
+# which part of the run each scenario's metrics are computed over (from the scenario metric code)
+COMPUTED_OVER = {
+    "water-exit": "whole run; times measured from the start of the thrust rise (t = 0)",
+    "vectored-propulsion": "steady part, from 3 s (after the throttle ramp, the dive and the level-off) to the end",
+    **{n: "steady part, from 5 s (CPG amplitude built up, speed settled) to the end" for n in FLAPPING},
+    "cpg-transitions": "whole run (step-to-step changes of the CPG outputs, around each gait switch and overall)",
+    "drop": "final state; settle time over the whole run",
+    "release-submerged": "final state; settle time over the whole run",
+    "water-entry": "final state; lowest CG height over the whole run",
+    BLUEPRINT: "whole run (first entry time of each supervisor mode)",
+}
+# metrics that may be None, and what None means (anything else must be a finite number)
+NONE_MEANS = {
+    "t_exit_start_s": "the submerged volume never fell below half its floating value",
+    "t_exit_clear_s": "the vehicle never left the water completely",
+    "t_vertical_flight_s": "stable vertical flight never held for 1 s",
+    "time_for_timed_distance_s": "the timed distance was not covered in the steady part",
+    "settle_time_s": "still moving at the end of the run",
+    "yaw_rate_peak_hz": "steady part too short for a spectrum",
+}
+
+
+class ReproduceError(ValueError):
+    """Bad input to reproduce (an unwritable --out, an unknown scenario): one line, exit 2."""
+
+
+def default_scenarios() -> list[str]:
+    from .scenarios import SCENARIOS
+
+    names = list(EXPERIMENTS) + ([BLUEPRINT] if BLUEPRINT in SCENARIOS else []) + list(CHECKS)
+    return [n for n in names if n in SCENARIOS]
+
+
+def check_out_dir(out) -> Path:
+    """Create ``out`` if needed and make sure files can be written there."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".zspuffin-write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ReproduceError(f"--out {out}: cannot write there ({e.strerror or e})") from None
+    return out
+
+
+def _finite_problems(x, path=""):
+    """Paths of the non-finite numbers in a metrics tree."""
+    if isinstance(x, dict):
+        return [p for k, v in x.items() for p in _finite_problems(v, f"{path}.{k}" if path else str(k))]
+    if isinstance(x, (list, tuple, np.ndarray)):
+        return [p for i, v in enumerate(np.asarray(x, object).ravel().tolist() if isinstance(x, np.ndarray) else x)
+                for p in _finite_problems(v, f"{path}[{i}]")]
+    if isinstance(x, (bool, np.bool_, str)) or x is None:
+        return []
+    if isinstance(x, (int, float, np.integer, np.floating)):
+        return [] if math.isfinite(float(x)) else [path]
+    return []
+
+
+def table_metrics(name: str, metrics: dict) -> list[str]:
+    """The metrics the results table shows for a scenario."""
+    if name in TABLE_METRICS:
+        return [k for k in TABLE_METRICS[name] if k in metrics]
+    # a scenario without a list (the blueprint): its flags and times
+    return [k for k, v in metrics.items() if isinstance(v, bool) or (k.startswith("t_") and k.endswith("_s"))]
+
+
+def metric_kind(name: str, metric: str, measured: dict) -> str:
+    if metric in measured:
+        return "calibration"
+    if name in CHECKS or metric in CONTROLLER_CHECKS:
+        return "check"
+    return "prediction"
+
+
+def _walk(raw: dict, path: str):
+    node = raw
+    for part in path.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def calibration_section(vehicle, targets, parameters, experiments: dict, duration) -> dict:
+    """What the vehicle file records of its calibration, with this run's values of the targets."""
+    from .params import default_vehicle_path, read_vehicle_toml
+
+    raw = read_vehicle_toml(vehicle)
+    record = {k[len("record_"):]: v for k, v in (raw.get("calibration") or {}).items() if k.startswith("record_")}
+    calibrated = "fitted_to" in record
+    params = {}
+    for p in parameters:
+        node = _walk(raw, p.path)
+        entry = node if isinstance(node, dict) else {"value": node}
+        params[p.name] = {"path": p.path, "value": entry.get("value"), "unit": entry.get("unit"),
+                          "source": entry.get("source"), "note": entry.get("note"), "bounds": [p.lower, p.upper]}
+    tgt = {}
+    for t in targets:
+        ex = experiments.get(t.scenario)
+        sim = ex["metrics"].get(t.metric) if ex is not None else None
+        ok = isinstance(sim, (int, float)) and not isinstance(sim, bool) and math.isfinite(sim)
+        tgt[t.name] = {"scenario": t.scenario, "metric": t.metric, "measured": t.value, "unit": t.unit,
+                       "simulated": sim if ok else None,
+                       "residual": (sim - t.value) / t.value if ok else None,
+                       "ran": ex is not None}
+    out = {"status": "calibrated" if calibrated else "not calibrated", "calibrated": calibrated,
+           "vehicle": str(vehicle) if vehicle is not None else f"{default_vehicle_path().name} (built-in)",
+           "record": record, "parameters": params, "targets": tgt}
+    if not calibrated:
+        out["note"] = ("The vehicle file has no calibration record (no record_fitted_to in its [calibration] "
+                       "section): its parameters are the estimates, nothing was fitted to the measured figures. "
+                       "The residuals are this run's model minus the measured figure, not a fit's.")
+    if duration is not None:
+        out["duration_override_s"] = duration
+        out["note_duration"] = "run with a shortened duration: the simulated target values are not comparable"
+    return out
+
+
+def _attitude_series(res) -> dict:
+    """Pitch and roll (ZXY, deg) and yaw rate about the vertical (deg/s) of a run, for Fig. 9."""
+    import jax
+    import jax.numpy as jnp
+
+    from .frames import R_from_quat, euler_from_quat
+
+    q = jnp.asarray(np.asarray(res.states.quat_be))
+    eul = np.degrees(np.asarray(euler_from_quat(q)))
+    R = np.asarray(jax.vmap(R_from_quat)(q))
+    rate = np.degrees(np.einsum("nij,nj->ni", R, np.asarray(res.states.omega_b))[:, 2])
+    return {"time_s": np.asarray(res.time), "roll_deg": eul[:, 0], "pitch_deg": eul[:, 1], "yaw_rate_dps": rate}
+
+
+def _versions() -> dict:
+    import jax
+    import jaxlib
+
+    try:
+        from importlib.metadata import version
+        zsp = version("zspuffin")
+    except Exception:  # noqa: BLE001 - not installed as a distribution (a source checkout on sys.path)
+        zsp = "unknown"
+    return {"zspuffin": zsp, "jax": jax.__version__, "jaxlib": jaxlib.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def _git_commit() -> str | None:
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
+                           text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() or None if r.returncode == 0 else None
+
+
+def machine() -> dict:
+    return {"platform": platform.platform(), "machine": platform.machine(), "processor": platform.processor() or None,
+            "cpu_count": os.cpu_count(), "python": platform.python_version()}
+
+
+def fmt(v) -> str:
+    """A metric value for the table."""
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def table_rows(results: dict) -> list[dict]:
+    """Rows of the results table: experiment, metric, simulated, measured, kind, status."""
+    rows = []
+    for name, ex in results["experiments"].items():
+        if not ex["table"]:
+            rows.append({"experiment": name, "metric": "-", "simulated": None, "measured": None, "kind": "-",
+                         "status": ex["status"]})
+        for metric, kind in ex["table"].items():
+            rows.append({"experiment": name, "metric": metric, "simulated": ex["metrics"].get(metric),
+                         "measured": ex["measured"].get(metric), "kind": kind, "status": ex["status"]})
+    return rows
+
+
+def print_table(results: dict, stream=None):
+    stream = sys.stdout if stream is None else stream
+    rows = table_rows(results)
+    w = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h)
+         for h, k in (("experiment", "experiment"), ("metric", "metric"))]
+    head = f"{'experiment':<{w[0]}}  {'metric':<{w[1]}}  {'simulated':>10}  {'measured':>9}  kind"
+    print(head, file=stream)
+    print("-" * len(head), file=stream)
+    for r in rows:
+        flag = "" if r["status"] == "ok" else f"  [{r['status']}]"
+        print(f"{r['experiment']:<{w[0]}}  {r['metric']:<{w[1]}}  {fmt(r['simulated']):>10}  {fmt(r['measured']):>9}  "
+              f"{r['kind']}{flag}", file=stream)
+
+
+def print_timing(results: dict, stream=None):
+    stream = sys.stdout if stream is None else stream
+    timing = results["run"]["timing"]
+    print("wall time per step (s, compilation included):", file=stream)
+    for name, ex in results["experiments"].items():
+        print(f"  {name:<22} {ex['wall_time_s']:7.2f}   (simulation {ex['run_time_s']:.2f}, outputs "
+              f"{ex['outputs_time_s']:.2f})", file=stream)
+    for k in ("trim_s", "figures_s", "report_s"):
+        print(f"  {k[:-2]:<22} {timing[k]:7.2f}", file=stream)
+    print(f"  {'total':<22} {timing['total_s']:7.2f}   (import and set-up {timing['setup_s']:.2f})", file=stream)
+
+
+def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, trim_speeds=None,
+              progress: bool = True, quiet: bool = False) -> dict:
+    """Run the scenarios, the trim sweep, the figures and the report into ``out``; return the results.
+
+    ``scenarios`` (default :func:`default_scenarios`), ``duration`` (simulated seconds for
+    every scenario, default each one's own) and ``trim_speeds`` (m/s, default
+    :data:`TRIM_SPEEDS`; empty: no trim) exist to keep tests short. The returned dict is what
+    results.json holds; ``results["run"]["ok"]`` is False when any step failed.
+    """
+    t_start = time.perf_counter()
+    out = check_out_dir(out)
+    from .calibrate import default_targets_path, load_targets
+    from .output import _clean, write_outputs
+    from .params import VehicleFileError, load_vehicle
+    from .runner import ConfigError, run_scenario, status_message
+    from .scenarios import CPG_TRANSITIONS, FLAPPING_STEADY_FROM_S, SCENARIOS
+
+    names = default_scenarios() if scenarios is None else list(scenarios)
+    trim_speeds = TRIM_SPEEDS if trim_speeds is None else tuple(float(v) for v in trim_speeds)
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        raise ReproduceError(f"unknown scenario {unknown[0]!r}; known: {', '.join(SCENARIOS)}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ReproduceError(f"duration {duration}: must be a positive number of seconds")
+    try:
+        params = load_vehicle(vehicle)
+        targets, cal_params = load_targets()
+    except VehicleFileError as e:
+        raise ReproduceError(str(e)) from None
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(names) + 3, disable=not progress, unit="step", leave=False, file=sys.stderr,
+               bar_format="{desc:<22}{percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}]")
+    say = (lambda text: None) if quiet else (lambda text: tqdm.write(text, file=sys.stderr))
+    problems: list[str] = []
+    experiments: dict = {}
+    cpg_series, swim_series = None, {}
+    setup_s = time.perf_counter() - t_start
+    for name in names:
+        bar.set_description_str(name)
+        measured = {t.metric: t.value for t in targets if t.scenario == name}
+        entry = {"kind": "check" if name in CHECKS else "experiment", "description": SCENARIOS[name].description,
+                 "computed_over": COMPUTED_OVER.get(name, "see the scenario's metric code"),
+                 "metrics": {}, "measured": measured, "table": {}, "status": "ok",
+                 "sim_time_s": None, "run_time_s": 0.0, "outputs_time_s": 0.0, "wall_time_s": 0.0}
+        t0 = time.perf_counter()
+        try:
+            res = run_scenario(name, duration=duration, vehicle=vehicle)
+            t1 = time.perf_counter()
+            entry["run_time_s"] = t1 - t0
+            bad = _finite_problems(res.metrics)
+            summ = write_outputs(res, out / name)
+            entry["outputs_time_s"] = time.perf_counter() - t1
+            entry["metrics"] = summ["metrics"]
+            entry["sim_time_s"] = summ["sim_time_s"]
+            if "steady_window_s" in entry["metrics"]:
+                a, b = entry["metrics"]["steady_window_s"]
+                entry["computed_over"] += f" (this run: {a:.2f} to {b:.2f} s)"
+            if res.status != 0:
+                entry["status"] = f"failed: {status_message(res.status)} at t = {res.fail_time:.3f} s"
+            elif bad:
+                entry["status"] = f"failed: non-finite metric(s) {', '.join(bad)}"
+            if name == "cpg-transitions" and res.report is not None:
+                theta = np.column_stack([res.report.columns[f"cpg_theta_{i}_rad"] for i in (1, 2, 3)])
+                cpg_series = (np.asarray(res.time), theta, tuple(res.report.events) or tuple(
+                    (t, g) for t, g in CPG_TRANSITIONS[1:] if t <= float(res.time[-1])))
+            if name in FLAPPING:
+                swim_series[name] = _attitude_series(res)
+            del res
+        except (ConfigError, VehicleFileError) as e:
+            entry["status"] = f"error: {e}"
+        except Exception as e:  # noqa: BLE001 - a broken scenario must not lose the others' results
+            entry["status"] = f"error: {type(e).__name__}: {e}"
+            if not quiet:
+                traceback.print_exc(file=sys.stderr)
+        entry["wall_time_s"] = time.perf_counter() - t0
+        entry["table"] = {m: metric_kind(name, m, measured) for m in table_metrics(name, entry["metrics"])}
+        for m in measured:  # a calibration figure is always in the table, even if the run lost it
+            entry["table"].setdefault(m, "calibration")
+        if entry["status"] != "ok":
+            problems.append(f"{name}: {entry['status']}")
+            say(f"zspuffin reproduce: {name}: {entry['status']}")
+        experiments[name] = entry
+        bar.update(1)
+
+    bar.set_description_str("trim")
+    t0 = time.perf_counter()
+    trim, trim_status = [], "ok"
+    if trim_speeds:
+        try:
+            from .trim import trim_sweep
+
+            trim = [{k: v for k, v in r.items() if k != "x"} for r in trim_sweep(params, list(trim_speeds))]
+        except Exception as e:  # noqa: BLE001 - recorded, the run goes on
+            trim_status = f"error: {type(e).__name__}: {e}"
+            problems.append(f"trim: {trim_status}")
+            say(f"zspuffin reproduce: trim: {trim_status}")
+    trim_s = time.perf_counter() - t0
+    bar.update(1)
+
+    results = {
+        "experiments": experiments,
+        "trim": _clean(trim),
+        "calibration": _clean(calibration_section(vehicle, targets, cal_params, experiments, duration)),
+        "run": {
+            "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+            "machine": machine(), "versions": _versions(), "git_commit": _git_commit(),
+            "vehicle": str(vehicle) if vehicle is not None else "zs_puffin (built-in)",
+            "targets_file": str(default_targets_path()), "duration_override_s": duration,
+            "trim_speeds_mps": list(trim_speeds), "trim_status": trim_status, "none_means": NONE_MEANS,
+            "figures": {}, "problems": problems, "ok": not problems,
+            "timing": {"setup_s": setup_s, "trim_s": trim_s, "figures_s": 0.0, "report_s": 0.0, "total_s": 0.0},
+        },
+    }
+    _write_json(out / "results.json", results)  # the data first: a failed figure loses nothing
+
+    bar.set_description_str("figures")
+    t0 = time.perf_counter()
+    results["run"]["figures"] = _figures(out / "figures", cpg_series, swim_series, FLAPPING_STEADY_FROM_S,
+                                         problems, say)
+    results["run"]["timing"]["figures_s"] = time.perf_counter() - t0
+    bar.update(1)
+
+    bar.set_description_str("report")
+    t0 = time.perf_counter()
+    try:
+        from .report.html import write_report
+
+        results["run"]["timing"]["total_s"] = time.perf_counter() - t_start  # so far; rewritten below
+        write_report(out / "report.html", results, out)
+    except Exception as e:  # noqa: BLE001 - recorded, results.json is already written
+        problems.append(f"report: {type(e).__name__}: {e}")
+        say(f"zspuffin reproduce: report: {type(e).__name__}: {e}")
+    results["run"]["timing"]["report_s"] = time.perf_counter() - t0
+    bar.update(1)
+    bar.close()
+    results["run"]["ok"] = not problems
+    results["run"]["timing"]["total_s"] = time.perf_counter() - t_start
+    _write_json(out / "results.json", results)
+    return results
+
+
+def _figures(fig_dir: Path, cpg_series, swim_series, steady_from_s, problems, say) -> dict:
+    """The paper-style figures; returns {key: path relative to the output folder}."""
+    from .report.plots import plot_cpg_outputs, plot_swimming_attitude
+
+    made = {}
+    jobs = []
+    if cpg_series is not None:
+        t, theta, events = cpg_series
+        jobs.append(("fig6_cpg_outputs", lambda p: plot_cpg_outputs(
+            t, theta, events, p, "CPG oscillator outputs through the gait switches (cpg-transitions; cf. paper Fig. 6)")))
+    if swim_series:
+        labels = {"flapping-test1": "test 1: phi_1 = phi_2 = phi_3, X = 0",
+                  "flapping-test2": "test 2: phi_1 = phi_2 = -phi_3, X = 0",
+                  "flapping-yaw-x1": "test 3: X_1 = pi/2", "flapping-yaw-x2": "test 3: X_2 = pi/2"}
+        runs = {f"{n} ({labels.get(n, '')})": s for n, s in swim_series.items()}
+        jobs.append(("fig9_swimming_attitude", lambda p: plot_swimming_attitude(
+            runs, p, steady_from_s, "Flapping swimming tests: pitch, roll and yaw rate (cf. paper Fig. 9)")))
+    if jobs:
+        fig_dir.mkdir(parents=True, exist_ok=True)
+    for key, draw in jobs:
+        try:
+            draw(fig_dir / f"{key}.png")
+            made[key] = f"{fig_dir.name}/{key}.png"
+        except Exception as e:  # noqa: BLE001 - recorded, the other figures go on
+            problems.append(f"figure {key}: {type(e).__name__}: {e}")
+            say(f"zspuffin reproduce: figure {key}: {type(e).__name__}: {e}")
+    return made
+
+
+def _write_json(path: Path, results: dict):
+    from .output import _clean
+
+    path.write_text(json.dumps(_clean(results), indent=2) + "\n")
