@@ -118,22 +118,30 @@ def test_water_exit_from_floating_completes_into_stable_hover():
     assert m["final_nose_up_deg"] > 75.0 and m["final_cg_height_m"] > 1.0  # hovering, tail-sitter
 
 
-def test_hover_to_level_transition_keeps_its_altitude_and_reaches_level_flight():
-    from zspuffin.control.flight import TransitionController, transition_inputs
+def test_hover_level_hover_transitions_lose_under_2_m_and_end_in_stable_hover():
+    from zspuffin.control.flight import TRANSITION_PHASES, TransitionController, transition_inputs
     from zspuffin.frames import euler_from_quat
     from zspuffin.scenarios import _hover_state
 
     env = make_environment()
-    inp = transition_inputs(P, CFG, 24.0, 30.0, start=1.0, pitch_time=4.0)
-    tr = rollout(P, env, _hover_state(P, env, 30.0), TransitionController(), inp, 11.0)
+    inp = transition_inputs(P, CFG, 24.0, 30.0, start=1.0, pitch_time=4.0, back_start=10.0, back_time=8.0)
+    tr = rollout(P, env, _hover_state(P, env, 30.0), TransitionController(), inp, 22.0)
     assert int(tr.status) == 0
+    t = np.asarray(tr.time)
     z = np.asarray(tr.state.position_e)[:, 2]
-    assert z.min() > 30.0 - 2.0  # the bound; the model loses far less
+    assert z.min() > 30.0 - 2.0  # the bound, over the whole round trip
     phase = np.asarray(tr.ctrl_states.phase)
-    assert phase[0] == 0 and phase[-1] == 2 and np.all(np.diff(phase) >= 0)  # hover, pitch-over, level
-    tilt = np.asarray(tr.controls.wing_angle_rad)[:, 0]
-    switch = np.argmax(phase == 1)
-    assert np.abs(np.diff(tilt[switch - 3:switch + 3])).max() < 0.1  # no command jump as the pitch-over starts
-    speed = np.linalg.norm(np.asarray(tr.final_state.velocity_b))
-    nose_up = -float(euler_from_quat(tr.final_state.quat_be)[1])
-    assert speed == pytest.approx(24.0, abs=1.0) and nose_up == pytest.approx(float(inp.level.trim_aoa), abs=0.05)
+    assert list(np.unique(phase)) == list(range(len(TRANSITION_PHASES))) and np.all(np.diff(phase) >= 0)
+    speed = np.linalg.norm(np.asarray(tr.state.velocity_b), axis=-1)
+    nose_up = -np.asarray(jax.vmap(euler_from_quat)(tr.state.quat_be))[:, 1]
+    level = np.nonzero(phase == 2)[0]
+    assert speed[level[-1]] == pytest.approx(24.0, abs=1.0)  # level flight reached before the pitch-up
+    assert nose_up[level[-1]] == pytest.approx(float(inp.level.trim_aoa), abs=0.05)
+    wings = np.asarray(tr.controls.wing_angle_rad)
+    for k in (1, 3, 4):  # no command jump at the pitch-over, the pitch-up or the hand-over to hover
+        i = np.argmax(phase == k)
+        assert np.abs(np.diff(wings[i - 3:i + 3], axis=0)).max() < 0.1, TRANSITION_PHASES[k]
+    late = t > t[-1] - 1.0  # hovering again: at rest, nose up
+    assert np.all(speed[late] < 0.3) and np.all(nose_up[late] > np.radians(80.0))
+    assert np.linalg.norm(np.asarray(tr.final_state.omega_b)) < 0.1
+

@@ -398,6 +398,7 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
         return derivative_held(pi, env, sw, held, 0.0).omega_b
 
     B = np.asarray(jax.jacfwd(omega_dot)(u.wing_angle_rad))  # (3 rates, 3 wings) rad/s^2 per rad
+
     J = np.asarray(p.inertia_b)
     alloc = B.T @ np.linalg.inv(B @ B.T + damping * np.trace(B @ B.T) * np.eye(3)) @ np.linalg.inv(J)
     # yaw by differential thrust (the vehicle has no fin): M_z = -(y_1 T_1 + y_2 T_2), dT/d(throttle)
@@ -557,7 +558,7 @@ def jax_tree_where(cond, a, b):
 # --------------------------------------------------------------------------- transitions
 @pytree
 class TransitionInputs:
-    """Inputs of the hover -> level transition: both controllers' inputs and the schedule."""
+    """Inputs of the transitions hover -> level flight -> hover: both controllers' inputs and the schedule."""
 
     hover: HoverInputs
     level: LevelInputs
@@ -565,42 +566,123 @@ class TransitionInputs:
     pitch_time: jnp.ndarray  # s, duration of the pitch ramp from vertical to the trim incidence
     altitude_gains: jnp.ndarray  # (3,): P (1/s^2), D (1/s), I (1/s^3) of the thrust's altitude loop
     wing_effect: jnp.ndarray  # N/rad per Pa: lift slope x area of W1 + W2 (the tilt also turns the wings)
+    back_start: jnp.ndarray  # s, when the pitch-up back to hover begins (inf: stay in level flight)
+    back_time: jnp.ndarray  # s, duration of the speed ramp from the trim speed to zero of the pitch-up
+    speed_pitch_gain: jnp.ndarray  # rad/(m/s), nose-up pitch added per m/s above the speed ramp
+    hover_speed: jnp.ndarray  # m/s, below this speed (nose up, ramp done) hover control takes over
+    observer_time: jnp.ndarray  # s, time constant of the vertical-force observer of the pitch-up
+    table_alpha: jnp.ndarray  # (K,) rad, angles of attack of the pitch-up's elevator table
+    table_elevator: jnp.ndarray  # (K,) rad, W3 angle that balances the pitching moment there (or comes closest)
+    ramp_rate_integral: jnp.ndarray  # 1/s^2, body-rate integral gain during the pitch-up (moments beyond stall)
+    ramp_moment_limit: jnp.ndarray  # N m, bound of that integral's moment (at the trim's dynamic pressure)
+    ramp_max_deflection: jnp.ndarray  # rad, largest wing-angle change from the trim during the pitch-up (W3 past the tail's stall)
+    trim_thrust: jnp.ndarray  # N, both rotors' static thrust at the level trim's throttle (the observer's start)
+    rotors: object  # the vehicle's Rotors: the observer's thrust from the measured rotor speeds and airspeed
 
 
 def transition_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: float, start=1.0,
-                      pitch_time=4.0) -> TransitionInputs:
-    """Hover at ``altitude``, then pitch over into level flight at the trim of ``speed``."""
+                      pitch_time=4.0, back_start=math.inf, back_time=8.0, speed_pitch_gain=0.1, hover_speed=3.0,
+                      observer_time=0.1, ramp_rate_integral=60.0,
+                      ramp_moment_limit=5.0, ramp_max_deflection=0.8) -> TransitionInputs:
+    """Hover at ``altitude``, pitch over into level flight at the trim of ``speed`` from ``start``
+    (s) and, from ``back_start``, pitch up back into hover (times in s, speeds in m/s)."""
     w = p.wings
+    level = level_inputs(p, cfg, speed, altitude)
+    alphas, elevators = elevator_table(p, 0.75 * speed)
+    alloc = make_allocation(p, cfg)
+    n = p.rotors.diameter.shape[0]
+    trim_thrust = n * float(np.interp(float(level.trim_throttle), np.asarray(alloc.table_duty), np.asarray(alloc.table_thrust)))
     moving = np.asarray(w.part) < 2
     wing_effect = 4.0 * float(np.sum(np.asarray(w.chord * w.span)[moving]))  # lift slope ~4/rad (finite wing)
     f = lambda v: jnp.asarray(v, jnp.float64)
-    return TransitionInputs(hover_inputs(p, cfg, [0.0], [[0.0, 0.0, altitude]]), level_inputs(p, cfg, speed, altitude),
-                            f(start), f(pitch_time), f([4.0, 3.0, 1.0]), f(wing_effect))
+    return TransitionInputs(hover_inputs(p, cfg, [0.0], [[0.0, 0.0, altitude]], allocation=alloc), level,
+                            f(start), f(pitch_time), f([4.0, 3.0, 1.0]), f(wing_effect), f(back_start), f(back_time),
+                            f(speed_pitch_gain),                            f(hover_speed), f(observer_time), f(alphas), f(elevators), f(ramp_rate_integral),
+                            f(ramp_moment_limit), f(ramp_max_deflection), f(trim_thrust), p.rotors)
+
+
+def elevator_table(p: VehicleParams, speed: float, alphas_deg=tuple(range(-10, 95, 5)), env=None):
+    """W3 angle (rad) that balances the pitching moment at each angle of attack (deg) in steady
+    flight at ``speed`` (m/s), W1, W2 untilted, rotors off, quasi-steady wings;
+    where no W3 angle within +-70 deg balances it, the one that comes closest. Aerodynamic
+    moments scale together with the dynamic pressure, so the table holds at other speeds too
+    (Reynolds-number effects aside). Returns (angles of attack rad, W3 angles rad)."""
+    import jax
+
+    from .. import trim as trim_mod
+    from ..dynamics import derivative_held, hold_controls
+    from ..environment import make_environment
+
+    env = make_environment() if env is None else env
+    pq = dataclasses.replace(p, servo_model="ideal", wing_model="quasi-steady")  # steady: no Wagner lag
+    n = p.rotors.diameter.shape[0]
+
+    def pitch_acc(alpha, w3):
+        s, _ = trim_mod._trim_state(pq, speed, jnp.stack([alpha, 0.0 * alpha, w3, 0.0 * alpha]))
+        u = Controls(wing_angle_rad=jnp.stack([0.0 * w3, 0.0 * w3, w3]), throttle=jnp.zeros((n,)))
+        return derivative_held(pq, env, s, hold_controls(pq, u), 0.0).omega_b[1]
+
+    grid = np.radians(np.linspace(-70.0, 70.0, 71))
+    alphas = np.radians(np.asarray(alphas_deg, float))
+    m = np.asarray(jax.jit(jax.vmap(jax.vmap(pitch_acc, (None, 0)), (0, None)))(jnp.asarray(alphas), jnp.asarray(grid)))
+    # follow the balancing branch from alpha = 0 (where W3 = 0 balances by symmetry), taking at
+    # each angle the crossing on the stable side (the sign of d(q')/dW3 near zero) nearest the last
+    slope = np.sign(np.gradient(m[np.argmin(np.abs(alphas))], grid)[np.argmin(np.abs(grid))])
+    order = np.argsort(np.abs(alphas))
+    out = np.zeros_like(alphas)
+    last = {1: 0.0, -1: 0.0}
+    for k in order:
+        row, side = m[k], 1 if alphas[k] >= 0 else -1
+        i = np.nonzero((np.diff(np.sign(row)) != 0) & (np.sign(np.diff(row)) == slope))[0]
+        if i.size:
+            roots = grid[i] - row[i] * (grid[i + 1] - grid[i]) / (row[i + 1] - row[i])
+            out[k] = roots[np.argmin(np.abs(roots - last[side]))]
+        else:  # no balance: the angle that comes closest
+            out[k] = grid[np.argmin(np.abs(row))]
+        last[side] = out[k]
+    return alphas, out
+
+
+HOVER_PHASE, PITCH_OVER, LEVEL_PHASE, PITCH_UP, HOVER_AGAIN = range(5)
+TRANSITION_PHASES = ("hover", "pitch-over", "level-flight", "pitch-up", "hover")
 
 
 @pytree
 class TransitionState:
-    phase: jnp.ndarray  # 0 hover, 1 pitch-over, 2 level flight
+    phase: jnp.ndarray  # index into TRANSITION_PHASES
     t_phase: jnp.ndarray  # s
-    nose0: jnp.ndarray  # rad, nose-up pitch when the pitch-over began (the ramp starts there)
+    nose0: jnp.ndarray  # rad, nose-up pitch when the current pitch ramp began (the ramp starts there)
     z_int: jnp.ndarray  # m s, altitude-error integral of the thrust loop
+    v_z: jnp.ndarray  # m/s, vertical velocity at the previous step (the observer's acceleration)
+    thrust: jnp.ndarray  # N, total thrust commanded at the previous step
+    f_ext: jnp.ndarray  # N, observed vertical force other than the thrust (wings, body, ... minus the weight)
+    m_int: jnp.ndarray  # (3,) N m, body-rate integral of the pitch-up
+    target: jnp.ndarray  # (3,) m, hover set-point after the pitch-up
     hover: HoverState
     level: LevelState
 
 
 @dataclasses.dataclass(frozen=True)
 class TransitionController:
-    """Hover -> level flight for the tail-sitter (the way back is not modelled yet).
+    """Hover -> level flight -> hover for the tail-sitter.
 
-    During the pitch-over the nose-up pitch follows a smooth ramp from where it was (about
-    90 deg) to the trim incidence, flown by the attitude and body-rate loops of hover control
-    (whose rate integrator carries on, so the hand-over is bumpless). The moments are
-    shared between the wings (the level-flight allocation, scaled with the dynamic pressure)
-    and the rotors (the tilt-rotor allocation, divided by 1 + q S a / T since at speed a tilt
-    also turns the wings) in proportion to the share of the weight the wings carry, (V/V_trim)^2.
-    The thrust along body x holds the altitude: the weight the wings do not carry over
-    sin(pitch), plus a PID on the altitude. After the ramp, with at least 80 % of the trim
-    speed, the level-flight controller takes over.
+    Pitch-over: the nose-up pitch follows a smooth ramp from where it was (about 90 deg) to the
+    trim incidence, flown by the attitude and body-rate loops of hover control (whose rate
+    integrator carries on, so the hand-over is bumpless). The moments are shared between the
+    wings (the level-flight allocation, scaled with the dynamic pressure) and the rotors (the
+    tilt-rotor allocation, divided by 1 + q S a / T since at speed a tilt also turns the wings)
+    in proportion to the share of the weight the wings carry, (V/V_trim)^2. The thrust along
+    body x holds the altitude: the weight the wings do not carry over sin(pitch), plus a PID on
+    the altitude. After the ramp, with at least 80 % of the trim speed, the level-flight
+    controller takes over.
+
+    Pitch-up (from ``back_start``): the same loops with the ramp from the current incidence to
+    vertical. The wings stall on the way, so the share of the weight they carry is not known
+    from the speed: a first-order observer (time constant ``observer_time``) estimates the
+    vertical force other than the thrust from the measured vertical acceleration, m a_z - T sin(pitch)
+    (as an accelerometer-based autopilot would), and the thrust makes up the rest. Once the
+    ramp is done and the speed is below ``hover_speed``, hover control takes over at the point
+    reached (rate and velocity integrators carried on).
     """
 
     dt: float = 0.01
@@ -610,11 +692,14 @@ class TransitionController:
 
     def init(self, inputs: TransitionInputs, state):
         dt = state.velocity_b.dtype
-        return TransitionState(jnp.zeros((), jnp.int32), jnp.zeros((), dt), jnp.full((), 0.5 * jnp.pi, dt),
-                               jnp.zeros((), dt), HoverController(self.dt).init(inputs.hover, state),
+        z = jnp.zeros((), dt)
+        return TransitionState(jnp.zeros((), jnp.int32), z, jnp.full((), 0.5 * jnp.pi, dt), z, z, z, z,
+                               jnp.zeros((3,), dt), state.position_e, HoverController(self.dt).init(inputs.hover, state),
                                LevelController(self.dt).init(inputs.level, state))
 
-    def _pitch_over(self, inputs: TransitionInputs, cs: TransitionState, state, nose_up_d):
+    def _pitch_ramp(self, inputs: TransitionInputs, cs: TransitionState, state, nose_up_d, observed):
+        """Controls of a pitch ramp to ``nose_up_d``; the wings' share of the weight from the
+        speed (``observed`` False) or from the observer (True)."""
         from ..frames import quat_from_euler
 
         g = inputs.hover.gains
@@ -630,7 +715,15 @@ class TransitionController:
         speed = jnp.linalg.norm(state.velocity_b)
         lv = inputs.level
         lift_share = jnp.clip((speed / lv.trim_speed) ** 2, 0.0, 1.0)  # share of the weight the wings carry
-        thrust = mass * (grav * (1.0 - lift_share) + a_z) / jnp.maximum(jnp.sin(nose_up), 0.2)
+        # observer: vertical force other than the thrust (last step's thrust along body x)
+        # (the thrust from the rotor speeds, as ESC telemetry gives them, and the airspeed along body x)
+        from ..components.rotor import propeller
+
+        t_meas = jnp.sum(propeller(inputs.rotors, state.rotor_speed, 1.204, state.velocity_b[0])[0])
+        f_meas = mass * ((v_e[2] - cs.v_z) / self.dt + grav) - t_meas * R[2, 0]
+        f_ext = cs.f_ext + jnp.minimum(self.dt / inputs.observer_time, 1.0) * (f_meas - cs.f_ext)
+        carried = jnp.where(observed, f_ext, mass * grav * lift_share)
+        thrust = (mass * (grav + a_z) - carried) / jnp.maximum(jnp.sin(nose_up), 0.2)
         a = inputs.hover.allocation
         thrust = jnp.clip(thrust, 2 * a.thrust_min, 2 * a.thrust_max[0])
         R_d = R_from_quat(quat_from_euler(jnp.zeros_like(nose_up_d), -nose_up_d, jnp.zeros_like(nose_up_d)))
@@ -639,30 +732,73 @@ class TransitionController:
         w_d = w_d * jnp.minimum(1.0, g.max_rate / jnp.maximum(jnp.linalg.norm(w_d), 1e-9))
         J = inputs.hover.inertia
         # the hover loop's rate integrator carries on (bumpless hand-over from hover)
+        m_int = jnp.where(observed, jnp.clip(cs.m_int + inputs.ramp_rate_integral * matvec(J, w_d - om) * self.dt,
+                                             -inputs.ramp_moment_limit, inputs.ramp_moment_limit), 0.0)
         moment = matvec(J, g.krate * (w_d - om) + cs.hover.rate_int) + cross(om, matvec(J, om))
         q_ratio = (lv.trim_speed / jnp.maximum(speed, 0.3 * lv.trim_speed)) ** 2
-        aero = jnp.clip(lift_share * q_ratio * matvec(lv.allocation, moment), -lv.max_deflection, lv.max_deflection)
+        # pitch-up: W3 from the elevator table at the commanded angle of attack, the
+        # rate integral on the wings through the level allocation (trim dynamic pressure)
+        # the angle of attack the commanded pitch gives on the current flight path
+        alpha = nose_up_d - jnp.arctan2(v_e[2], jnp.linalg.norm(v_e[:2]))
+        w3 = jnp.interp(alpha, inputs.table_alpha, inputs.table_elevator) - lv.trim_wings[2]
+        # fading out where the rotors hold the pitch, gone at the hand-over to hover (bumpless)
+        fade = jnp.clip((speed - inputs.hover_speed) / (0.4 * lv.trim_speed - inputs.hover_speed), 0.0, 1.0)
+        ff = jnp.where(observed, fade * (jnp.stack([0.0 * w3, 0.0 * w3, w3]) + matvec(lv.allocation, m_int)), 0.0)
+        max_def = jnp.where(observed, inputs.ramp_max_deflection, lv.max_deflection)
+        aero = jnp.clip(lift_share * q_ratio * matvec(lv.allocation, moment) + ff, -max_def, max_def)
         q = 0.5 * 1.204 * speed * speed
         rotor_moment = ((1.0 - lift_share) * moment).at[1].divide(1.0 + q * inputs.wing_effect / thrust)
+        # pitch-up: a tilted wing stalls at the high incidence: the rotors' pitch share fades faster
+        rotor_moment = rotor_moment.at[1].multiply(jnp.where(observed, jnp.clip(1.0 - lift_share / 0.3, 0.0, 1.0), 1.0))
         t_rot, tilt, _ = allocate(a, thrust, rotor_moment)
         wings = lift_share * lv.trim_wings + aero + jnp.concatenate([tilt, jnp.zeros((1,), om.dtype)])
-        return z_int, Controls(wing_angle_rad=wings, throttle=throttle_for(a, t_rot))
+        return z_int, f_ext, m_int, thrust, Controls(wing_angle_rad=wings, throttle=throttle_for(a, t_rot))
 
     def __call__(self, inputs: TransitionInputs, cs: TransitionState, t, state):
-        T, trim = inputs.pitch_time, inputs.level.trim_aoa
+        trim = inputs.level.trim_aoa
         speed = jnp.linalg.norm(state.velocity_b)
-        ph = cs.phase
-        nxt = jnp.where((ph == 0) & (t >= inputs.start), 1,
-                        jnp.where((ph == 1) & (t - cs.t_phase >= T) & (speed > 0.8 * inputs.level.trim_speed), 2, ph))
-        t_phase = jnp.where(nxt != ph, t, cs.t_phase)
         R = R_from_quat(state.quat_be)
-        nose0 = jnp.where((nxt == 1) & (ph == 0), jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0)), cs.nose0)
-        x = jnp.clip((t - t_phase) / T, 0.0, 1.0)  # time into the current phase (0 at its first step)
-        nose_d = nose0 - (nose0 - trim) * x * x * (3.0 - 2.0 * x)  # smooth ramp from where it was
-        z_int, u_pitch = self._pitch_over(inputs, cs, state, nose_d)
+        nose_up = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
+        v_z = matvec(R, state.velocity_b)[2]
+        ph = cs.phase
+        over_done = (ph == PITCH_OVER) & (t - cs.t_phase >= inputs.pitch_time) & (speed > 0.8 * inputs.level.trim_speed)
+        up_done = (ph == PITCH_UP) & (speed < inputs.hover_speed) & (nose_up > 0.5 * jnp.pi - 0.2)
+        nxt = jnp.where((ph == HOVER_PHASE) & (t >= inputs.start), PITCH_OVER,
+                        jnp.where(over_done, LEVEL_PHASE,
+                                  jnp.where((ph == LEVEL_PHASE) & (t >= inputs.back_start), PITCH_UP,
+                                            jnp.where(up_done, HOVER_AGAIN, ph))))
+        changed = nxt != ph
+        t_phase = jnp.where(changed, t, cs.t_phase)
+        nose0 = jnp.where(changed & (nxt == PITCH_OVER), nose_up, cs.nose0)
+        # the observer starts from the level trim: the thrust at the trim throttle, the wings carrying the rest
+        start_up = changed & (nxt == PITCH_UP)
+        f_ext0 = inputs.hover.mass * inputs.hover.gravity - inputs.trim_thrust * R[2, 0]
+        cs_r = dataclasses.replace(cs, f_ext=jnp.where(start_up, f_ext0, cs.f_ext), v_z=jnp.where(start_up, v_z, cs.v_z),
+                                   thrust=jnp.where(start_up, inputs.trim_thrust, cs.thrust))
+        # pitch-over: a smooth ramp in time from where it was to the trim incidence
+        x = jnp.clip((t - t_phase) / inputs.pitch_time, 0.0, 1.0)
+        nose_over = nose0 - (nose0 - trim) * x * x * (3.0 - 2.0 * x)
+        # pitch-up: the speed follows a ramp down to zero; the nose-up pitch is the one at which the
+        # wings carry the share (V_d / V_trim)^2 of the weight, plus the speed error's correction
+        v_trim = inputs.level.trim_speed
+        v_d = v_trim * jnp.clip(1.0 - (t - t_phase) / inputs.back_time, 0.0, 1.0)
+        nose_ff = trim + (0.5 * jnp.pi - trim) * (1.0 - (v_d / v_trim) ** 2)
+        nose_up_d = jnp.clip(nose_ff + inputs.speed_pitch_gain * (speed - v_d), trim, 0.5 * jnp.pi)
+        nose_d = jnp.where(nxt == PITCH_UP, nose_up_d, nose_over)
+        z_int, f_ext, m_int, thrust, u_ramp = self._pitch_ramp(inputs, cs_r, state, nose_d, nxt == PITCH_UP)
         ls_new, u_level = LevelController(self.dt)(inputs.level, cs.level, t, state)
-        hs_new, u_hover = HoverController(self.dt)(inputs.hover, cs.hover, t, state)
-        hs = jax_tree_where(nxt == 0, hs_new, cs.hover)
-        ls = jax_tree_where(nxt == 2, ls_new, cs.level)
-        u = jax_tree_where(nxt == 0, u_hover, jax_tree_where(nxt == 2, u_level, u_pitch))
-        return TransitionState(nxt.astype(jnp.int32), t_phase, nose0, jnp.where(nxt == 1, z_int, 0.0), hs, ls), u
+        # hover set-point ahead of the hand-over point, where the position loop asks for the velocity
+        # the vehicle has (bumpless), so that it stops there
+        v_now = matvec(R, state.velocity_b)
+        target = jnp.where(changed & (nxt == HOVER_AGAIN), state.position_e + v_now / inputs.hover.gains.kp, cs.target)
+        hover_sp = jnp.where(nxt == HOVER_AGAIN, target, inputs.hover.positions[0])
+        hover_in = dataclasses.replace(inputs.hover, times=inputs.hover.times[:1], positions=hover_sp[None, :])
+        hs_new, u_hover = HoverController(self.dt)(hover_in, cs.hover, t, state)
+        hovering = (nxt == HOVER_PHASE) | (nxt == HOVER_AGAIN)
+        hs = jax_tree_where(hovering, hs_new, cs.hover)
+        ls = jax_tree_where(nxt == LEVEL_PHASE, ls_new, cs.level)
+        u = jax_tree_where(hovering, u_hover, jax_tree_where(nxt == LEVEL_PHASE, u_level, u_ramp))
+        ramping = (nxt == PITCH_OVER) | (nxt == PITCH_UP)
+        return TransitionState(nxt.astype(jnp.int32), t_phase, nose0, jnp.where(ramping, z_int, 0.0), v_z,
+                               jnp.where(ramping, thrust, 0.0), jnp.where(nxt == PITCH_UP, f_ext, 0.0), m_int, target,
+                               hs, ls), u
