@@ -21,6 +21,7 @@ import platform
 import sys
 import time
 import traceback
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +72,28 @@ NONE_MEANS = {
     "settle_time_s": "still moving at the end of the run",
     "yaw_rate_peak_hz": "steady part too short for a spectrum",
 }
+
+
+# Scenarios that share one compiled rollout (same controller, input shapes and chunk length): run
+# one after the other on one worker, so that the first compiles and the others reuse it.
+SHARED_COMPILATION = (("drop", "release-submerged"), FLAPPING)
+# rough cost (s, a first run on the 2-core machine, compilation included), to start the costliest first
+EXPECTED_S = {"water-entry": 50.0, "cpg-transitions": 33.0, "drop": 32.0, "release-submerged": 3.0,
+              "vectored-propulsion": 30.0, "flapping-test1": 23.0, "flapping-test2": 2.5, "flapping-yaw-x1": 2.5,
+              "flapping-yaw-x2": 2.5, "water-exit": 20.0, "trim": 6.0}
+
+
+def compile_families(names) -> list[list[str]]:
+    """``names`` grouped into the families of SHARED_COMPILATION (each in its given order)."""
+    families, seen = [], set()
+    for n in names:
+        if n in seen:
+            continue
+        group = next((g for g in SHARED_COMPILATION if n in g), (n,))
+        fam = [m for m in names if m in group and m not in seen]
+        seen.update(fam)
+        families.append(fam)
+    return families
 
 
 class ReproduceError(ValueError):
@@ -255,22 +278,27 @@ def print_table(results: dict, stream=None):
 def print_timing(results: dict, stream=None):
     stream = sys.stdout if stream is None else stream
     timing = results["run"]["timing"]
-    print("wall time per step (s, compilation included):", file=stream)
+    print("wall time per step (s, compilation included; each scenario's outputs are written on a second thread "
+          "while the next one simulates):", file=stream)
     for name, ex in results["experiments"].items():
         print(f"  {name:<22} {ex['wall_time_s']:7.2f}   (simulation {ex['run_time_s']:.2f}, outputs "
-              f"{ex['outputs_time_s']:.2f})", file=stream)
-    for k in ("trim_s", "figures_s", "report_s"):
+              f"{ex['outputs_time_s']:.2f} in the background)", file=stream)
+    print(f"  {'trim':<22} {timing['trim_s']:7.2f}", file=stream)
+    print(f"  {'all of the above':<22} {timing['simulate_s']:7.2f}   ({timing['workers']} at a time, the outputs "
+          "still being written)", file=stream)
+    for k in ("figures_s", "report_s"):
         print(f"  {k[:-2]:<22} {timing[k]:7.2f}", file=stream)
     print(f"  {'total':<22} {timing['total_s']:7.2f}   (import and set-up {timing['setup_s']:.2f})", file=stream)
 
 
 def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, trim_speeds=None,
-              progress: bool = True, quiet: bool = False) -> dict:
+              progress: bool = True, quiet: bool = False, workers: int | None = None) -> dict:
     """Run the scenarios, the trim sweep, the figures and the report into ``out``; return the results.
 
     ``scenarios`` (default :func:`default_scenarios`), ``duration`` (simulated seconds for
     every scenario, default each one's own) and ``trim_speeds`` (m/s, default
-    :data:`TRIM_SPEEDS`; empty: no trim) exist to keep tests short. The returned dict is what
+    :data:`TRIM_SPEEDS`; empty: no trim) exist to keep tests short; ``workers`` (default 2, or 1
+    on a one-core machine) is how many scenarios simulate at once. The returned dict is what
     results.json holds; ``results["run"]["ok"]`` is False when any step failed.
     """
     t_start = time.perf_counter()
@@ -283,6 +311,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
 
     names = default_scenarios() if scenarios is None else list(scenarios)
     trim_speeds = TRIM_SPEEDS if trim_speeds is None else tuple(float(v) for v in trim_speeds)
+    workers = min(2, os.cpu_count() or 1) if workers is None else workers
     unknown = [n for n in names if n not in SCENARIOS]
     if unknown:
         raise ReproduceError(f"unknown scenario {unknown[0]!r}; known: {', '.join(SCENARIOS)}")
@@ -301,25 +330,29 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     say = (lambda text: None) if quiet else (lambda text: tqdm.write(text, file=sys.stderr))
     problems: list[str] = []
     experiments: dict = {}
-    cpg_series, swim_series = None, {}
     setup_s = time.perf_counter() - t_start
+    # Two workers on the 2-core machine (JAX leaves the interpreter lock while it compiles and
+    # computes): each takes a family of scenarios that share one compilation, in order, the
+    # costliest families first; the trim sweep is one more task. Each scenario's CSV and plots go
+    # to one writer thread (so that matplotlib stays on one thread) while the simulations go on.
+    writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="zspuffin-outputs")
+    pending = {}
     for name in names:
-        bar.set_description_str(name)
-        measured = {t.metric: t.value for t in targets if t.scenario == name}
-        entry = {"kind": "check" if name in CHECKS else "experiment", "description": SCENARIOS[name].description,
-                 "computed_over": COMPUTED_OVER.get(name, "see the scenario's metric code"),
-                 "metrics": {}, "measured": measured, "table": {}, "status": "ok",
-                 "sim_time_s": None, "run_time_s": 0.0, "outputs_time_s": 0.0, "wall_time_s": 0.0}
+        experiments[name] = {
+            "kind": "check" if name in CHECKS else "experiment", "description": SCENARIOS[name].description,
+            "computed_over": COMPUTED_OVER.get(name, "see the scenario's metric code"), "metrics": {},
+            "measured": {t.metric: t.value for t in targets if t.scenario == name}, "table": {}, "status": "ok",
+            "sim_time_s": None, "run_time_s": 0.0, "outputs_time_s": 0.0, "wall_time_s": 0.0}
+    figure_data = {}
+
+    def run_one(name):
+        entry = experiments[name]
         t0 = time.perf_counter()
         try:
             res = run_scenario(name, duration=duration, vehicle=vehicle)
-            t1 = time.perf_counter()
-            entry["run_time_s"] = t1 - t0
             bad = _finite_problems(res.metrics)
-            summ = write_outputs(res, out / name)
-            entry["outputs_time_s"] = time.perf_counter() - t1
-            entry["metrics"] = summ["metrics"]
-            entry["sim_time_s"] = summ["sim_time_s"]
+            entry["metrics"] = _clean(res.metrics)
+            entry["sim_time_s"] = float(res.time[-1] - res.time[0])
             if "steady_window_s" in entry["metrics"]:
                 a, b = entry["metrics"]["steady_window_s"]
                 entry["computed_over"] += f" (this run: {a:.2f} to {b:.2f} s)"
@@ -329,10 +362,11 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
                 entry["status"] = f"failed: non-finite metric(s) {', '.join(bad)}"
             if name == "cpg-transitions" and res.report is not None:
                 theta = np.column_stack([res.report.columns[f"cpg_theta_{i}_rad"] for i in (1, 2, 3)])
-                cpg_series = (np.asarray(res.time), theta, tuple(res.report.events) or tuple(
+                figure_data[name] = (np.asarray(res.time), theta, tuple(res.report.events) or tuple(
                     (t, g) for t, g in CPG_TRANSITIONS[1:] if t <= float(res.time[-1])))
             if name in FLAPPING:
-                swim_series[name] = _attitude_series(res)
+                figure_data[name] = _attitude_series(res)
+            pending[name] = writer.submit(_timed, write_outputs, res, out / name)
             del res
         except (ConfigError, VehicleFileError) as e:
             entry["status"] = f"error: {e}"
@@ -340,30 +374,57 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
             entry["status"] = f"error: {type(e).__name__}: {e}"
             if not quiet:
                 traceback.print_exc(file=sys.stderr)
-        entry["wall_time_s"] = time.perf_counter() - t0
-        entry["table"] = {m: metric_kind(name, m, measured) for m in table_metrics(name, entry["metrics"])}
-        for m in measured:  # a calibration figure is always in the table, even if the run lost it
+        entry["run_time_s"] = time.perf_counter() - t0
+        bar.set_description_str(name)
+        bar.update(1)
+
+    trim_box = {"rows": [], "status": "ok", "time_s": 0.0}
+
+    def run_trim():
+        t0 = time.perf_counter()
+        if trim_speeds:
+            try:
+                from .trim import trim_sweep
+
+                trim_box["rows"] = [{k: v for k, v in r.items() if k != "x"}
+                                    for r in trim_sweep(params, list(trim_speeds))]
+            except Exception as e:  # noqa: BLE001 - recorded, the run goes on
+                trim_box["status"] = f"error: {type(e).__name__}: {e}"
+        trim_box["time_s"] = time.perf_counter() - t0
+        bar.set_description_str("trim")
+        bar.update(1)
+
+    tasks = [(sum(EXPECTED_S.get(n, 60.0) for n in fam), lambda fam=fam: [run_one(n) for n in fam])
+             for fam in compile_families(names)]
+    tasks.append((EXPECTED_S["trim"], run_trim))
+    tasks.sort(key=lambda t: -t[0])
+    t_phase = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="zspuffin-run") as pool:
+        for f in [pool.submit(task) for _, task in tasks]:
+            f.result()
+    trim, trim_status, trim_s = trim_box["rows"], trim_box["status"], trim_box["time_s"]
+    simulate_s = time.perf_counter() - t_phase
+    cpg_series = figure_data.get("cpg-transitions")
+    swim_series = {n: figure_data[n] for n in names if n in FLAPPING and n in figure_data}
+
+    for name, entry in experiments.items():  # the outputs written, each scenario's outcome
+        if name in pending:
+            try:
+                entry["outputs_time_s"] = pending[name].result()
+            except Exception as e:  # noqa: BLE001 - the run's figures stand, its files are incomplete
+                if entry["status"] == "ok":
+                    entry["status"] = f"error writing the outputs: {type(e).__name__}: {e}"
+        entry["wall_time_s"] = entry["run_time_s"] + entry["outputs_time_s"]
+        entry["table"] = {m: metric_kind(name, m, entry["measured"]) for m in table_metrics(name, entry["metrics"])}
+        for m in entry["measured"]:  # a calibration figure is always in the table, even if the run lost it
             entry["table"].setdefault(m, "calibration")
         if entry["status"] != "ok":
             problems.append(f"{name}: {entry['status']}")
             say(f"zspuffin reproduce: {name}: {entry['status']}")
-        experiments[name] = entry
-        bar.update(1)
-
-    bar.set_description_str("trim")
-    t0 = time.perf_counter()
-    trim, trim_status = [], "ok"
-    if trim_speeds:
-        try:
-            from .trim import trim_sweep
-
-            trim = [{k: v for k, v in r.items() if k != "x"} for r in trim_sweep(params, list(trim_speeds))]
-        except Exception as e:  # noqa: BLE001 - recorded, the run goes on
-            trim_status = f"error: {type(e).__name__}: {e}"
-            problems.append(f"trim: {trim_status}")
-            say(f"zspuffin reproduce: trim: {trim_status}")
-    trim_s = time.perf_counter() - t0
-    bar.update(1)
+    writer.shutdown()
+    if trim_status != "ok":
+        problems.append(f"trim: {trim_status}")
+        say(f"zspuffin reproduce: trim: {trim_status}")
 
     results = {
         "experiments": experiments,
@@ -376,7 +437,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
             "targets_file": str(default_targets_path()), "duration_override_s": duration,
             "trim_speeds_mps": list(trim_speeds), "trim_status": trim_status, "none_means": NONE_MEANS,
             "figures": {}, "problems": problems, "ok": not problems,
-            "timing": {"setup_s": setup_s, "trim_s": trim_s, "figures_s": 0.0, "report_s": 0.0, "total_s": 0.0},
+            "timing": {"setup_s": setup_s, "simulate_s": simulate_s, "workers": workers, "trim_s": trim_s, "figures_s": 0.0, "report_s": 0.0, "total_s": 0.0},
         },
     }
     _write_json(out / "results.json", results)  # the data first: a failed figure loses nothing
@@ -434,6 +495,12 @@ def _figures(fig_dir: Path, cpg_series, swim_series, steady_from_s, problems, sa
             problems.append(f"figure {key}: {type(e).__name__}: {e}")
             say(f"zspuffin reproduce: figure {key}: {type(e).__name__}: {e}")
     return made
+
+
+def _timed(fn, *args):
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
 
 
 def _write_json(path: Path, results: dict):

@@ -167,15 +167,19 @@ def _figures_section(results, base: Path) -> str:
 def _timing_section(results) -> str:
     timing = results["run"]["timing"]
     rows = [[_td(escape(n)), _td(_fmt(ex.get("sim_time_s")), num=True), _td(f"{ex['run_time_s']:.2f}", num=True),
-             _td(f"{ex['outputs_time_s']:.2f}", num=True), _td(f"{ex['wall_time_s']:.2f}", num=True)]
+             _td(f"{ex['outputs_time_s']:.2f}", num=True)]
             for n, ex in results["experiments"].items()]
-    for label, key in (("trim sweep", "trim_s"), ("figures", "figures_s"), ("import and set-up", "setup_s")):
-        rows.append([_td(label), _td(""), _td(""), _td(""), _td(f"{timing[key]:.2f}", num=True)])
-    rows.append([_td("<b>total</b> (before writing this report)"), _td(""), _td(""), _td(""),
-                 _td(f"<b>{timing['total_s']:.2f}</b>", num=True)])
+    for label, key in (("trim sweep", "trim_s"), (f"all of the above, {timing.get('workers', 1)} at a time", "simulate_s"),
+                       ("figures", "figures_s"), ("import and set-up", "setup_s")):
+        rows.append([_td(label), _td(""), _td(f"{timing[key]:.2f}", num=True), _td("")])
+    rows.append([_td("<b>total</b> (before writing this report)"), _td(""),
+                 _td(f"<b>{timing['total_s']:.2f}</b>", num=True), _td("")])
     return ("<h2>Wall time</h2><p>Seconds of wall-clock time, JAX compilation included (one process; a warm "
-            "persistent compilation cache shortens it).</p>"
-            + _table(["step", "simulated s", "simulation", "outputs", "wall"], rows))
+            "persistent compilation cache shortens it). <i>Simulation</i> is the scenario's run and metrics; "
+            "<i>outputs</i> (its CSV, summary and plots) are written on a second thread while the next scenario "
+            "simulates, and the scenarios and the trim sweep run two at a time (one family of scenarios that share a compilation after "
+            "the other on each worker), so the total is less than the sum of the rows.</p>"
+            + _table(["step", "simulated s", "wall s", "outputs s (background)"], rows))
 
 
 def _run_section(results) -> str:

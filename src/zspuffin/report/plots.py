@@ -89,6 +89,9 @@ def plot_swimming_attitude(runs: dict, path: Path, steady_from_s: float | None =
     given) is marked."""
     plt = _figure()
     n = max(len(runs), 1)
+    # one yaw-rate scale for all panels (a symmetric test's rounding noise must not fill its panel)
+    peak = max([float(np.max(np.abs(r["yaw_rate_dps"]))) for r in runs.values() if len(r["yaw_rate_dps"])] or [0.0])
+    rate_lim = max(5.0, 1.1 * peak) if np.isfinite(peak) else 5.0
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 0.6), dpi=110, sharex=True, squeeze=False)
     axes = axes[:, 0]
     for ax, (label, r) in zip(axes, runs.items()):
@@ -96,18 +99,25 @@ def plot_swimming_attitude(runs: dict, path: Path, steady_from_s: float | None =
         ax.plot(t, r["pitch_deg"], color="tab:blue", lw=0.9, label="pitch")
         ax.plot(t, r["roll_deg"], color="tab:orange", lw=0.9, label="roll")
         ax.set_ylabel("angle (deg)")
+        lo, hi = ax.get_ylim()
+        if hi - lo < 2.0:  # at least 2 deg of span, for the same reason
+            mid = 0.5 * (lo + hi)
+            ax.set_ylim(mid - 1.0, mid + 1.0)
         ax.grid(True, alpha=0.3)
         right = ax.twinx()
         right.plot(t, r["yaw_rate_dps"], color="tab:green", lw=0.8, alpha=0.85, label="yaw rate")
+        right.set_ylim(-rate_lim, rate_lim)
         right.set_ylabel("yaw rate (deg/s)", color="tab:green")
         if steady_from_s is not None and t[-1] > steady_from_s:
             ax.axvline(steady_from_s, color="0.35", ls=":", lw=0.9)
         ax.set_title(label, fontsize=9, loc="left")
         lines = ax.get_lines()[:2] + right.get_lines()[:1]
-        ax.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=7, ncol=3)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    if runs:  # one legend for all panels, under the title
+        fig.legend(lines, [ln.get_label() for ln in lines], loc="upper center", bbox_to_anchor=(0.5, 0.965),
+                   ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
