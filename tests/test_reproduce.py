@@ -52,7 +52,7 @@ def test_results_json_structure(short_run):
         for path, v in _numbers(ex["metrics"]):
             key = path.split(".")[1].split("[")[0]
             if v is None:
-                assert key in rp.NONE_MEANS, f"{name}{path} is None without a documented meaning"
+                assert rp.none_meaning(key), f"{name}{path} is None without a documented meaning"
             elif isinstance(v, float):
                 assert math.isfinite(v), f"{name}{path}"
         assert set(ex["table"]) <= set(ex["metrics"])
@@ -117,14 +117,25 @@ def test_failed_scenario_keeps_the_others_and_cli_exits_3(tmp_path, monkeypatch,
     monkeypatch.setattr(runner, "run_scenario", flaky)
     monkeypatch.setattr(rp, "default_scenarios", lambda: ["drop", "release-submerged"])
     monkeypatch.setattr(rp, "TRIM_SPEEDS", ())
-    assert cli.main(["reproduce", "--out", str(tmp_path), "--quiet"]) == cli.EXIT_RUN_FAILED
-    err = capsys.readouterr().err
-    assert "drop" in err and "broken on purpose" in err
+    assert cli.main(["reproduce", "--out", str(tmp_path)]) == cli.EXIT_RUN_FAILED
+    captured = capsys.readouterr()
+    assert "zspuffin: failed: drop: error: RuntimeError: broken on purpose" in captured.err
+    table = captured.out.splitlines()
+    assert table[0].split() == ["experiment", "metric", "simulated", "measured", "kind"]
+    assert any(ln.split()[:2] == ["release-submerged", "settle_time_s"] for ln in table)
+    assert any("[error: RuntimeError" in ln for ln in table if ln.startswith("drop"))
+    assert any(ln.split()[:1] == ["total"] for ln in table)
     res = json.loads((tmp_path / "results.json").read_text())
     assert res["experiments"]["drop"]["status"].startswith("error: RuntimeError")
     assert res["experiments"]["release-submerged"]["status"] == "ok"
     assert res["experiments"]["release-submerged"]["metrics"]["submerged_volume_m3"] > 0
     assert res["run"]["ok"] is False and (tmp_path / "report.html").exists()
+
+
+def test_help(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["reproduce", "--help"])
+    assert e.value.code == 0 and "--out" in capsys.readouterr().out
 
 
 def test_bad_out_is_one_clear_message_and_exit_2(tmp_path, capsys):

@@ -96,6 +96,15 @@ def compile_families(names) -> list[list[str]]:
     return families
 
 
+def none_meaning(metric: str) -> str | None:
+    """What None means for a metric (None: it must not be None)."""
+    if metric in NONE_MEANS:
+        return NONE_MEANS[metric]
+    if metric.startswith("t_") and metric.endswith("_s"):  # a first time (e.g. the blueprint's mode entries)
+        return "did not happen in the run"
+    return None
+
+
 class ReproduceError(ValueError):
     """Bad input to reproduce (an unwritable --out, an unknown scenario): one line, exit 2."""
 
@@ -435,7 +444,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
             "machine": machine(), "versions": _versions(), "git_commit": _git_commit(),
             "vehicle": str(vehicle) if vehicle is not None else "zs_puffin (built-in)",
             "targets_file": str(default_targets_path()), "duration_override_s": duration,
-            "trim_speeds_mps": list(trim_speeds), "trim_status": trim_status, "none_means": NONE_MEANS,
+            "trim_speeds_mps": list(trim_speeds), "trim_status": trim_status, "none_means": {**NONE_MEANS, "t_*_s (other first times)": none_meaning("t_x_s")},
             "figures": {}, "problems": problems, "ok": not problems,
             "timing": {"setup_s": setup_s, "simulate_s": simulate_s, "workers": workers, "trim_s": trim_s, "figures_s": 0.0, "report_s": 0.0, "total_s": 0.0},
         },
