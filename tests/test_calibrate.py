@@ -4,7 +4,7 @@ import pytest
 
 from zspuffin.calibrate import calibrate, load_targets, model_values
 from zspuffin.cli import main
-from zspuffin.params import VehicleFileError, load_vehicle
+from zspuffin.params import VehicleFileError, load_vehicle, read_vehicle_toml
 
 TARGETS = """
 [meta]
@@ -40,7 +40,8 @@ def test_calibration_recovers_a_known_drag_factor_and_records_it(tmp_path):
     assert 'source = "calibrated"' in text and "record_fitted_to" in text
     p = load_vehicle(out)
     ref = load_vehicle()
-    assert float(p.damping.linear[0]) == pytest.approx(float(ref.damping.linear[0]) * 1.6, rel=0.02)
+    shipped = read_vehicle_toml()["calibration"]["hull_drag_factor"]["value"]  # the reference's own factor
+    assert float(p.damping.linear[0]) == pytest.approx(float(ref.damping.linear[0]) / shipped * 1.6, rel=0.02)
 
 
 def test_broken_targets_files_are_clear_errors(tmp_path, capsys):
@@ -56,3 +57,36 @@ def test_broken_targets_files_are_clear_errors(tmp_path, capsys):
     bad.write_text(four)
     with pytest.raises(VehicleFileError, match="between 1 and 3"):
         load_targets(bad)
+
+
+# --------------------------------------------------------------------------- the shipped vehicle
+def test_shipped_vehicle_is_the_calibrated_one():
+    from zspuffin.calibrate import read_record
+
+    record = read_record()
+    assert record, "the shipped vehicle file has no calibration record"
+    raw = read_vehicle_toml()
+    targets, params = load_targets()
+    assert sorted(record["parameters"]) == sorted(p.path for p in params)
+    for p in params:
+        node = raw
+        for part in p.path.split("."):
+            node = node[part]
+        assert node["source"] == "calibrated", p.path
+        assert node["value"] == record["parameters"][p.path], p.path  # the record is the file's value
+        assert p.lower <= node["value"] <= p.upper, p.path
+    for t in targets:
+        assert f"{t.scenario} {t.metric} = {t.value}" in record["fitted_to"]
+        assert t.name in record["residuals"]
+    p = load_vehicle()
+    assert float(p.vectored_throttle) == record["parameters"]["calibration.vectored_throttle"]
+
+
+def test_shipped_vehicle_reproduces_both_calibration_figures_within_5_percent():
+    from zspuffin.runner import run_scenario
+
+    targets, _ = load_targets()
+    for t in targets:
+        r = run_scenario(t.scenario, duration=t.duration)
+        assert r.status == 0, t.name
+        assert abs(r.metrics[t.metric] / t.value - 1) < 0.05, (t.name, r.metrics[t.metric], t.value)

@@ -5,13 +5,18 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-
-from zspuffin.dynamics import full_volume
 import pytest
 
 from zspuffin import cli
-from zspuffin.params import (SOURCES, VehicleFileError, default_vehicle_path, load_vehicle, read_vehicle_toml,
-                             spheroid_k_factors)
+from zspuffin.dynamics import full_volume
+from zspuffin.params import (
+    SOURCES,
+    VehicleFileError,
+    default_vehicle_path,
+    load_vehicle,
+    read_vehicle_toml,
+    spheroid_k_factors,
+)
 
 RAW = read_vehicle_toml()
 
@@ -53,6 +58,18 @@ def test_vehicle_is_slightly_positively_buoyant():
     vol = float(full_volume(p))
     reserve = vol * 998.2 / float(p.mass) - 1
     assert 0.0 < reserve < 0.15
+
+
+def test_submerged_cb_lies_vertically_above_the_cg():
+    # the paper: the battery was moved to bring the CG beneath the CB (the layout's trim mass);
+    # a CB even 1 mm aft of the CG would hang the submerged vehicle 35 deg nose-down (BG is 1.3 mm)
+    p = load_vehicle()
+    vol = np.concatenate([np.asarray(p.hull.volume), np.asarray(p.ellipsoids.volume), np.asarray(p.wings.volume)])
+    pos = np.concatenate([np.asarray(p.hull.center_b).reshape(-1, 3), np.asarray(p.ellipsoids.center_b),
+                          np.asarray(p.wings.center0_b)])
+    cb = (vol[:, None] * pos).sum(0) / vol.sum()  # body frame: relative to the CG
+    assert abs(cb[0]) < 2e-4 and abs(cb[1]) < 1e-9
+    assert cb[2] > 1e-3  # above the CG
 
 
 def test_spheroid_factors_match_lambs_table():

@@ -18,7 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import VehicleFileError, _Section, check_meta, default_vehicle_path, read_toml, reraise_as
+from .params import (
+    VehicleFileError,
+    _Section,
+    check_meta,
+    default_vehicle_path,
+    read_toml,
+    read_vehicle_toml,
+    reraise_as,
+)
 
 MAX_PARAMETERS = 3
 
@@ -103,7 +111,7 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
     """Fit the parameters; write the calibrated vehicle file to ``out`` (if given). Returns a report."""
     from scipy.optimize import least_squares
 
-    from .params import load_vehicle, parse_override, read_vehicle_toml
+    from .params import load_vehicle, parse_override
 
     targets, params = load_targets(targets_path)
     raw = read_vehicle_toml(vehicle)
@@ -145,15 +153,28 @@ def write_calibrated(vehicle, out, report: dict):
     lines = path.read_text().splitlines()
     date = datetime.date.today().isoformat()
     fitted_to = "; ".join(f"{k} ({t['scenario']} {t['metric']} = {t['measured']})" for k, t in report["targets"].items())
-    for name, p in report["parameters"].items():
+    for p in report["parameters"].values():
         section, key = p["path"].rsplit(".", 1)
         lines = _replace_value(lines, section, key, p["fitted"],
                                f"fitted by zspuffin calibrate on {date} to {fitted_to}; the estimate was {p['start']}")
     record = [f'record_date = "{date}"', f'record_fitted_to = "{fitted_to}"',
+              'record_parameters = "' + "; ".join(f"{p['path']} = {p['fitted']!r}" for p in report["parameters"].values()) + '"',
               'record_residuals = "' + "; ".join(f"{k}: model {t['model']:.4g}, residual {t['residual']:+.3%}"
                                                  for k, t in report["targets"].items()) + '"']
     lines = _append_to_section(lines, "calibration", record)
     Path(out).write_text("\n".join(lines) + "\n")
+
+
+def read_record(vehicle=None) -> dict:
+    """The ``[calibration]`` record of a vehicle file: ``{"date", "fitted_to", "residuals": str,
+    "parameters": {vehicle-file path: fitted value}}``; an empty dict if it was never calibrated."""
+    cal = read_vehicle_toml(vehicle).get("calibration", {})
+    if "record_parameters" not in cal:
+        return {}
+    pairs = (item.split("=", 1) for item in cal["record_parameters"].split(";") if item.strip())
+    return {"date": cal.get("record_date"), "fitted_to": cal.get("record_fitted_to"),
+            "residuals": cal.get("record_residuals"),
+            "parameters": {k.strip(): float(v) for k, v in pairs}}
 
 
 def _section_span(lines, section):
@@ -170,6 +191,9 @@ def _replace_value(lines, section, key, value, note):
     for i in range(start + 1, end):
         if pattern.match(lines[i]):
             unit = re.search(r'unit\s*=\s*"([^"]*)"', lines[i]).group(1)
+            old = re.search(r'note\s*=\s*"([^"]*)"', lines[i])
+            meaning = old.group(1).split("; fitted by zspuffin calibrate")[0] if old else ""
+            note = f"{meaning}; {note}" if meaning else note  # what the parameter means stays
             lines = list(lines)
             lines[i] = f'{key} = {{value = {value!r}, unit = "{unit}", source = "calibrated", note = "{note}"}}'
             return lines

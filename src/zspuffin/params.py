@@ -13,7 +13,6 @@ frame (origin at the CG computed from the mass breakdown).
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import tomllib
 from importlib import resources
@@ -31,6 +30,7 @@ from .types import (Battery, BodyAero, Ellipsoids, HullCells, HydroDamping, Roto
 SOURCES = ("paper", "datasheet", "estimate", "calibrated")
 CELL_MODELS = ("box-exact", "linear")
 WING_PARTS = {"W1": 0, "W2": 1, "W3": 2, "fixed": 3}
+VECTORED_THROTTLE_DEFAULT = 0.5  # -, pilot throttle of the timed vectored run when a file has none
 NACA4_AREA_FACTOR = 0.6851  # section area of a NACA 4-digit profile = 0.6851 * t * c
 
 
@@ -293,16 +293,21 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         quadratic=damp_sec.param("quadratic", "N s^2/m^2, N m s^2", (6,), minimum=0.0),
     )
     damp_sec.done()
-    # named calibration parameters (zspuffin calibrate fits them; absent = 1)
-    drag_factor = 1.0
+    # named calibration parameters (zspuffin calibrate fits them; absent: drag factor 1, half throttle)
+    drag_factor, vectored_throttle = 1.0, VECTORED_THROTTLE_DEFAULT
     if "calibration" in raw:
         cal = top.sub("calibration")
         drag_factor = float(cal.param("hull_drag_factor", "-", minimum=0.0, exclusive_min=True))
+        if "vectored_throttle" in cal.table:
+            vectored_throttle = float(cal.param("vectored_throttle", "-", minimum=0.0, maximum=1.0))
         for key in [k for k in cal.table if k.startswith("record_")]:  # what was fitted to what
             cal.string(key)
         cal.done()
-    damping = HydroDamping(linear=damping.linear * drag_factor, quadratic=damping.quadratic * drag_factor)
-    aero = dataclasses.replace(aero, cd0=aero.cd0 * drag_factor, cd_cross=aero.cd_cross * drag_factor)
+    # the factor scales the surge water damping only: a swimming speed measures the along-track
+    # resistance, not heave, roll or pitch damping, nor the fuselage's drag in air (cd0, cd_cross
+    # serve both media)
+    surge = np.array([drag_factor, 1.0, 1.0, 1.0, 1.0, 1.0])
+    damping = HydroDamping(linear=damping.linear * surge, quadratic=damping.quadratic * surge)
     top.done()
 
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)
@@ -320,6 +325,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         battery=Battery(**{k: f(v) for k, v in battery.items()}),
         servos=Servos(**{k: f(v) for k, v in servos.items()}),
         wing_aero=wing_aero,
+        vectored_throttle=f(vectored_throttle),
         name=name,
         cell_model=cell_model,
         water_entry=bool(entry_momentum > 0),

@@ -11,8 +11,9 @@ import numpy as np
 
 from .control.gaits import CPGController, cpg_inputs, continuity_metrics, load_cpg_config
 from .control.cpg import cpg_output
-from .control.flight import WaterExitController, exit_inputs, load_flight_config, make_allocation, throttle_for
-from .control.supervisor import Supervisor, mode_log, supervisor_inputs
+from .control.flight import (WaterExitController, exit_inputs, load_flight_config, make_allocation, throttle_for,
+                             transition_inputs)
+from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_inputs
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
 from .dynamics import immersion, hold_controls, wing_geometry
 from .frames import R_from_quat, euler_from_quat
@@ -43,6 +44,7 @@ class Scenario:
     inputs: Callable[[VehicleParams], object]
     metrics: Callable[..., dict]  # (params, env, time, states, controls, final_state) -> dict
     controller_report: Callable[..., ControllerReport] | None = None  # (inputs, time, ctrl_states)
+    combine: Callable[[dict], dict] | None = None  # the metrics and the controller report's -> final metrics
 
 
 def level_state(p: VehicleParams, z_cg: float) -> State:
@@ -163,7 +165,9 @@ VECTORED = load_vectored_config()
 # Pilot script of the underwater vectored-propulsion run (docs/vectored.md): knots (time s,
 # (throttle, pitch, yaw, roll)), linear in between. The paper gives no stick settings: half
 # throttle; a pitch-down pulse (+pitch is nose down) to leave the surface, an equal pitch-up pulse
-# to level off at about 0.6 m, then the stick centred, open loop as the paper's pilot.
+# to level off, then the stick centred, open loop as the paper's pilot. From 2.5 s (after a 0.5 s
+# ramp) the timed part is flown at the vehicle file's calibration.vectored_throttle, the pilot's
+# throttle, which the paper does not give (zspuffin calibrate fits it to the measured speed).
 VECTORED_THROTTLE = 0.5
 VECTORED_PROFILE = (
     (0.0, (0.0, 0.0, 0.0, 0.0)), (0.5, (VECTORED_THROTTLE, 0.3, 0.0, 0.0)), (1.0, (VECTORED_THROTTLE, 0.3, 0.0, 0.0)),
@@ -171,6 +175,12 @@ VECTORED_PROFILE = (
     (2.0, (VECTORED_THROTTLE, 0.0, 0.0, 0.0)))
 VECTORED_STEADY_FROM_S = 3.0  # after the throttle ramp, the dive and the level-off (and 1 s to settle)
 VECTORED_TIMED_DISTANCE_M = 2.0  # the paper times a fixed distance without giving it: a pool-side 2 m (estimate)
+VECTORED_CRUISE_FROM_S = 2.5  # s: the timed part's throttle is reached (0.5 s ramp from the script's)
+
+
+def vectored_profile(p: VehicleParams):
+    """The pilot script with the timed part at the vehicle's calibration.vectored_throttle."""
+    return VECTORED_PROFILE + ((VECTORED_CRUISE_FROM_S, (float(p.vectored_throttle), 0.0, 0.0, 0.0)),)
 
 
 def _percentile_spread(a):
@@ -290,7 +300,7 @@ def supervisor_report(inputs, time, ctrl_states) -> ControllerReport:
     """ControllerReport of a supervised run: the mode per step and the log of mode changes."""
     log = mode_log(time, ctrl_states)
     entries = {}
-    for entry in log[1:]:  # the first time each mode was entered
+    for entry in log:  # the first time each mode was entered (the start mode at the start)
         if entry["from"] != entry["to"]:
             entries.setdefault(f"t_{entry['to'].replace('-', '_')}_s", entry["time_s"])
     metrics = {"mode_log": log, "final_mode": log[-1]["to"], **entries}
@@ -305,6 +315,60 @@ def water_entry_metrics(p, env, time, states: State, controls, final) -> dict:
     return {"final_submerged_volume_m3": float(vol[-1]), "weight_equivalent_volume_m3": float(p.mass / env.rho_water),
             "min_cg_height_m": float(z.min()), "final_cg_height_m": float(z[-1]),
             "final_speed_mps": float(np.linalg.norm(np.asarray(final.velocity_b)))}
+
+
+# The paper's Fig. 1 mission (blueprint): (a) vertical take-off from a platform, (b) an aerial
+# leg in level flight, (c) back to hover and into the water, (e) flapping-wing swimming,
+# (f) belly-sitter water exit, (g) climb away. The platform is not a contact model: the run
+# starts at lift-off, the CG BLUEPRINT_PLATFORM_M above the water, nose up, rotors at hover speed.
+BLUEPRINT_PLATFORM_M = 1.4  # m, CG height at lift-off (platform top about 1 m above the water)
+BLUEPRINT_ALTITUDE_M = 10.0  # m, altitude of the aerial leg
+BLUEPRINT_SPEED_MPS = 24.0  # m/s, airspeed of the aerial leg (trimmable from 22 m/s)
+BLUEPRINT_PLAN = (  # (mode, planned time s[, hover set-point m or None[, climb m]])
+    ("hover", 4.0, (0.0, 0.0, BLUEPRINT_ALTITUDE_M)),  # (a) take off and climb
+    ("transition", 0.0),
+    ("level-flight", 6.0),  # (b)
+    ("transition", 0.0),
+    ("hover", 2.0),
+    ("water-entry", 0.0),  # (c)
+    ("floating", 2.0),
+    ("flapping-swimming", 10.0),  # (e)
+    ("floating", 2.0),
+    ("water-exit", 0.0),  # (f)
+    ("hover", 0.0, None, 3.0),  # (g) climb away
+)
+BLUEPRINT_DESCENT_MPS = 1.5  # m/s, sink rate of the landing set-point
+
+
+def _blueprint_inputs(p):
+    return plan_inputs(exit_inputs(p, FLIGHT), BLUEPRINT_PLAN,
+                       transition=transition_inputs(p, FLIGHT, BLUEPRINT_SPEED_MPS, BLUEPRINT_ALTITUDE_M),
+                       cpg=cpg_inputs(CPG, ((0.0, "forward"),)), descent_rate=BLUEPRINT_DESCENT_MPS)
+
+
+def _blueprint_state(p, env):
+    return _hover_state(p, env, BLUEPRINT_PLATFORM_M)
+
+
+def blueprint_metrics(p, env, time, states: State, controls, final) -> dict:
+    """How the mission ended: height, speed and attitude at the end, the lowest height flown."""
+    z = np.asarray(states.position_e)[:, 2]
+    R = np.asarray(R_from_quat(final.quat_be))
+    return {"final_cg_height_m": float(z[-1]), "final_speed_mps": float(np.linalg.norm(np.asarray(final.velocity_b))),
+            "final_nose_up_deg": float(np.degrees(np.arcsin(np.clip(R[2, 0], -1.0, 1.0)))),
+            "final_rate_radps": float(np.linalg.norm(np.asarray(final.omega_b))),
+            "distance_flown_m": float(np.asarray(states.position_e)[:, 0].max())}
+
+
+def blueprint_combine(m: dict) -> dict:
+    """mission_complete: every step of the plan entered in order, the run ending in stable
+    hover (nose up within 15 deg of vertical, speed below 0.5 m/s, body rates below 0.5 rad/s)
+    above the water."""
+    changes = [e["to"] for e in m["mode_log"][1:] if e["from"] != e["to"]]
+    planned = [s[0] for s in BLUEPRINT_PLAN]
+    hovering = (abs(m["final_nose_up_deg"] - 90.0) < 15.0 and m["final_speed_mps"] < 0.5
+                and m["final_rate_radps"] < 0.5 and m["final_cg_height_m"] > 1.0)
+    return {**m, "mission_complete": bool(changes == planned[1:] and hovering)}
 
 
 FLAPPING_STEADY_FROM_S = 5.0  # s: after the CPG's amplitude has built up and the speed has settled
@@ -336,17 +400,21 @@ SCENARIOS: dict[str, Scenario] = {
                  cpg_report(CPG_TRANSITIONS, _CPG_CONTROLLER)),
         Scenario("vectored-propulsion", "floating at the surface, the pilot script runs the rotors under water through "
                  "the mixer: throttle up, dive, level off, stick centred; speed and attitude over the steady part",
-                 8.0, _floating_state, VectoredController(), lambda p: vectored_inputs(VECTORED, VECTORED_PROFILE),
+                 8.0, _floating_state, VectoredController(), lambda p: vectored_inputs(VECTORED, vectored_profile(p)),
                  vectored_metrics(VECTORED_STEADY_FROM_S, VECTORED_TIMED_DISTANCE_M), vectored_report),
         Scenario("water-exit", "belly-sitter take-off: floating, W1 and W2 at their extreme tilt, thrust up; the "
                  "vehicle pitches up out of the water and the hover controller holds it in vertical flight",
                  8.0, _exit_state, WaterExitController(), lambda p: exit_inputs(p, FLIGHT), water_exit_metrics),
         Scenario("water-entry", "hovering 3 m above calm water in the tail-sitter attitude, the supervisor lands: "
                  "the set-point sinks, the rotors are cut near the surface, the vehicle drops in and floats",
-                 8.0, _hover_state, Supervisor(start_mode="hover"),
-                 lambda p: supervisor_inputs(exit_inputs(p, FLIGHT), takeoff_time=1e9, hover_time=1.0),
+                 8.0, _hover_state, Supervisor(),
+                 lambda p: supervisor_inputs(exit_inputs(p, FLIGHT), hover_time=1.0, start_mode="hover"),
                  water_entry_metrics, supervisor_report),
         *[_flapping_scenario(*spec) for spec in FLAPPING_TESTS],
+        Scenario("blueprint", "the paper's Fig. 1 mission: vertical take-off from a platform, a level-flight leg, "
+                 "back to hover and into the water, flapping-wing swimming, belly-sitter water exit, climb away",
+                 62.0, _blueprint_state, Supervisor(), _blueprint_inputs, blueprint_metrics, supervisor_report,
+                 blueprint_combine),
     ]
 }
 

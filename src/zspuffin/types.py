@@ -193,6 +193,7 @@ class VehicleParams:
     battery: Battery
     servos: Servos
     wing_aero: WingAero
+    vectored_throttle: jax.Array  # -, pilot's throttle stick over the timed part of the vectored run ([calibration])
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
     water_entry: bool = _static(True)  # compute the entry momentum term (False when entry_momentum = 0)
