@@ -38,3 +38,53 @@ def test_supervised_cycle_floating_exit_hover_entry_floating():
     assert times == sorted(times) and times[0] == pytest.approx(0.5, abs=0.011)
     assert times[2] - times[1] == pytest.approx(2.0, abs=0.011)  # hovered for the planned time
     assert set(MODES) >= {e["to"] for e in log}
+
+
+def test_plans_the_supervisor_cannot_fly_are_refused_with_the_step_named():
+    from zspuffin.control.supervisor import plan_inputs
+
+    ex = exit_inputs(load_vehicle(), load_flight_config())
+    with pytest.raises(ValueError, match="unknown mode 'gliding'"):
+        plan_inputs(ex, [("hover", 1.0), ("gliding", 1.0)])
+    with pytest.raises(ValueError, match="step 1: floating cannot follow hover"):
+        plan_inputs(ex, [("hover", 1.0), ("floating", 1.0)])
+    with pytest.raises(ValueError, match="step 1 .transition.: no controller inputs"):
+        plan_inputs(ex, [("hover", 1.0), ("transition", 0.0), ("level-flight", 1.0)])
+    with pytest.raises(ValueError, match="for hover steps only"):
+        plan_inputs(ex, [("floating", 1.0, (0.0, 0.0, 1.0))])
+    with pytest.raises(ValueError, match="must be >= 0 s"):
+        plan_inputs(ex, [("floating", -1.0)])
+
+
+def test_blueprint_mission_flies_every_mode_in_order_and_ends_hovering():
+    from zspuffin.scenarios import BLUEPRINT_PLAN
+
+    r = run_scenario("blueprint")
+    assert r.status == 0
+    m = r.metrics
+    changes = [e for e in m["mode_log"][1:] if e["from"] != e["to"]]
+    assert [e["to"] for e in changes] == [s[0] for s in BLUEPRINT_PLAN[1:]]
+    assert m["mission_complete"] is True
+    assert set(MODES) - {"vectored-swimming"} <= {k[2:-2].replace("_", "-") for k in m if k.startswith("t_")}
+    assert m["t_level_flight_s"] < m["t_water_entry_s"] < m["t_flapping_swimming_s"] < m["t_water_exit_s"]
+    z = np.asarray(r.states.position_e)[:, 2]
+    level = np.asarray(r.ctrl_states.mode) == MODES.index("level-flight")
+    assert np.abs(z[level] - 10.0).max() < 2.0  # the aerial leg at its altitude
+    swim = np.asarray(r.ctrl_states.mode) == MODES.index("flapping-swimming")
+    assert np.all(z[swim] < 0.1) and np.ptp(np.asarray(r.states.position_e)[swim, 0]) > 0.5  # swims at the surface
+    assert m["final_cg_height_m"] > 3.0  # climbed away
+
+
+def test_state_source_switch_runs_the_controller_on_the_sensed_estimate():
+    from zspuffin.runner import ConfigError
+
+    r = run_scenario("drop", duration=0.3, overrides=["sim.state=sensed", "sim.sensor_seed=3"])
+    assert r.status == 0 and r.settings["state_source"] == "sensed"
+    est = np.asarray(r.ctrl_states.estimate.position_e)
+    true = np.asarray(r.states.position_e)
+    # an estimate, not the truth: off by the GPS's metres (4 m vertical sigma; there is no barometer)
+    assert est.shape == true.shape and np.all(np.isfinite(est)) and 0 < np.abs(est - true).max() < 15.0
+    with pytest.raises(ConfigError, match="sim.sensor_seed: only used with sim.state=sensed"):
+        run_scenario("drop", duration=0.3, overrides=["sim.sensor_seed=3"])
+    with pytest.raises(ConfigError, match="expected one of true, sensed"):
+        run_scenario("drop", duration=0.3, overrides=["sim.state=estimated"])

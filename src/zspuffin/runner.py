@@ -19,7 +19,7 @@ from . import environment as envm
 from . import scenarios as scen
 from .params import load_vehicle, parse_override
 from .sim import STATUS_MESSAGES, STATUS_OK, check_controller_rate, rollout, steps_for, to_dtype
-from .types import Environment
+from .types import Environment, complete_state
 
 
 class ConfigError(ValueError):
@@ -34,7 +34,8 @@ ENV_KEYS = {
     "waves.components": "count", "waves.seed": "int", "waves.gamma": "positive",
     "bounds_xy": "positive", "bounds_z": "vec2",
 }
-SIM_KEYS = {"sim_dt": "positive", "ctrl_dt": "positive", "precision": ("float64", "float32")}
+SIM_KEYS = {"sim_dt": "positive", "ctrl_dt": "positive", "precision": ("float64", "float32"),
+            "state": ("true", "sensed"), "sensor_seed": "int"}
 
 
 def _check(path: str, kind, value):
@@ -158,18 +159,28 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         raise ConfigError(f"--duration {duration}: must be a positive number of seconds")
     try:
         n_ctrl, _ = steps_for(duration, sim_dt, ctrl_dt)
-        check_controller_rate(sc.controller, ctrl_dt)
+        check_controller_rate(sc.controller, ctrl_dt)  # (the sensed wrapper checks the same)
     except ValueError as e:
         raise ConfigError(str(e)) from None
     dtype = jnp.float32 if sim_set.get("precision") == "float32" else jnp.float64
-    state = to_dtype(sc.initial_state(params, env), dtype)
+    state = to_dtype(complete_state(params, sc.initial_state(params, env)), dtype)
     p_run, env_run = to_dtype(params, dtype), to_dtype(env, dtype)
-    inputs = to_dtype(sc.inputs(params), dtype)
+    controller, inner_inputs = sc.controller, sc.inputs(params)
+    inputs = inner_inputs
+    sensed = sim_set.get("state", "true") == "sensed"
+    if sensed:  # the controller sees the sensors' estimate (control/sensors.py), not the true state
+        from .control.sensors import Sensed, load_sensors, sensed_inputs
+
+        controller = Sensed(controller, "sensed")
+        inputs = sensed_inputs(inner_inputs, load_sensors(vehicle=params), env, sim_set.get("sensor_seed", 0))
+    elif "sensor_seed" in sim_set:
+        raise ConfigError("--set sim.sensor_seed: only used with sim.state=sensed")
+    inputs = to_dtype(inputs, dtype)
 
     n_chunks, per = _chunks(n_ctrl, ctrl_dt)
     chunk_s = per * ctrl_dt
     times, states, controls, ctrl_states = [], [], [], []
-    cs = sc.controller.init(inputs, state)
+    cs = controller.init(inputs, state)
     status, fail_time = STATUS_OK, None
     t_start = time.perf_counter()
     bar = None
@@ -177,7 +188,7 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         from tqdm import tqdm
         bar = tqdm(total=n_chunks * chunk_s, unit="sim s", delay=2.0, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
     for i in range(n_chunks):
-        tr = rollout(p_run, env_run, state, sc.controller, inputs, chunk_s, sim_dt, ctrl_dt, t0=i * chunk_s, ctrl_state0=cs)
+        tr = rollout(p_run, env_run, state, controller, inputs, chunk_s, sim_dt, ctrl_dt, t0=i * chunk_s, ctrl_state0=cs)
         tr = jax.device_get(tr)
         sl = slice(0 if i == 0 else 1, None)
         times.append(tr.time[sl])
@@ -203,12 +214,17 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         t, st, us, cst = t[:valid], *(jax.tree.map(lambda a: a[:valid], x) for x in (st, us, cst))
     final64 = to_dtype(jax.tree.map(jnp.asarray, state), jnp.float64)
     metrics = sc.metrics(params, env, t, st, us, final64)
-    report = sc.controller_report(inputs, t, cst) if sc.controller_report is not None else None
+    # the scenario's report reads its own controller's states and inputs (inside the sensed wrapper's)
+    cst_own, inputs_own = (cst.inner, inputs.inner) if sensed else (cst, inputs)
+    report = sc.controller_report(inputs_own, t, cst_own) if sc.controller_report is not None else None
     if report is not None:
         metrics = {**metrics, **report.metrics}
+    if sc.combine is not None:
+        metrics = sc.combine(metrics)
     settings = {"duration_s": duration, "sim_dt_s": sim_dt, "ctrl_dt_s": ctrl_dt,
                 "precision": "float32" if dtype == jnp.float32 else "float64",
-                "vehicle": vehicle or "zs_puffin (built-in)", "overrides": list(overrides)}
+                "vehicle": vehicle or "zs_puffin (built-in)", "overrides": list(overrides),
+                "state_source": "sensed" if sensed else "true"}
     return RunResult(name, t, st, us, status, fail_time, final64, wall, metrics, settings, cst, report)
 
 

@@ -1,152 +1,301 @@
 """Mode supervisor: which controller runs, when modes change, and why.
 
 Modes (the paper's operating modes): floating, water-exit, hover, transition, level-flight,
-water-entry, vectored-swimming, flapping-swimming. This supervisor flies the vertical part of
-the cross-domain mission with the controllers that exist today:
+water-entry, vectored-swimming, flapping-swimming. The supervisor flies a *mission plan*: a
+sequence of steps, each a mode with a planned time (s) and, for hover, a position set-point.
+It moves on to the next step when the current one is done and its planned time is over:
 
-    floating    --(take-off time reached, once)-->      water-exit
-    water-exit  --(vertical flight held, 0.5 s)-->       hover
-    hover       --(landing time reached)-->              water-entry
-    water-entry --(CG below the touch-down height)-->    cut the rotors, still water-entry
-    water-entry --(CG under the surface)-->              floating
+    floating           done at once (waits its planned time)
+    water-exit         done when vertical flight has been held ``vertical_hold`` s
+    hover              done at once (its set-point: the step's position, NaN: where it began)
+    transition         from hover: done when level flight is reached (pitch-over);
+                       from level flight: done when hovering again (pitch-up)
+    level-flight       done at once (flies the transition inputs' trim speed and altitude)
+    water-entry        done when the CG is under the surface (the rotors are cut once the CG
+                       is within ``touch_height`` of it: an event of its own in the log)
+    vectored-swimming  done at once (the pilot profile, its times from the step's start)
+    flapping-swimming  done at once (the CPG gait schedule, its times from the step's start)
 
-What each mode commands: floating: rotors off, W1/W2 at the take-off tilt; water-exit: the
-:class:`WaterExitController`; hover: the :class:`HoverController` at the point where vertical
-flight was reached (plus the climb); water-entry: hover control with the set-point sinking at
-``descent_rate``, then, once the CG is within ``touch_height`` of the surface, rotors off and
-wings neutral so that the vehicle drops in. Transition, level flight and the two swimming modes
-are listed but not entered by this supervisor yet. Every change is recorded with its time and
-a reason code (``REASONS``); :func:`mode_log` turns a run's controller states into the log.
+The last step lasts until the run ends. What each mode commands: floating: rotors off, wings
+neutral; water-exit: :class:`WaterExitController`; hover: :class:`HoverController`
+(the loops' integrators carry over from the mode before); transition and level flight:
+:class:`TransitionController`; water-entry: hover control with the set-point sinking at
+``descent_rate``, then rotors off and wings neutral so that the vehicle drops in; the two
+swimming modes: :class:`VectoredController` and :class:`CPGController`, started afresh.
+Every change is recorded with its time and a reason code (``REASONS``); :func:`mode_log`
+turns a run's controller states into the log.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax.numpy as jnp
 import numpy as np
 
 from ..frames import R_from_quat
 from ..types import Controls, pytree
-from .flight import (ExitInputs, ExitState, HoverController, HoverState, WaterExitController, jax_tree_where)
+from .flight import (HOVER_AGAIN, LEVEL_PHASE, PITCH_OVER, PITCH_UP, ExitInputs, ExitState, HoverController,
+                     HoverState, TransitionController, WaterExitController, jax_tree_where)
 
 MODES = ("floating", "water-exit", "hover", "transition", "level-flight", "water-entry", "vectored-swimming",
          "flapping-swimming")
 FLOATING, WATER_EXIT, HOVER, TRANSITION, LEVEL, WATER_ENTRY, VECTORED, FLAPPING = range(len(MODES))
-REASONS = ("start", "take-off time reached", "vertical flight held", "landing time reached",
+REASONS = ("start", "planned time over", "vertical flight held", "level flight reached", "hovering again",
            "CG below the touch-down height: rotors off", "CG under the surface")
+START, TIME_OVER, VERTICAL_HELD, LEVEL_REACHED, HOVERING_AGAIN, ROTORS_OFF, UNDER_SURFACE = range(len(REASONS))
 
 
 @pytree
 class SupervisorInputs:
-    """The mission plan and the controllers' inputs."""
+    """The mission plan and the controllers' inputs (transition, vectored and CPG inputs may be
+    None when the plan has no such mode)."""
 
     exit: ExitInputs
-    takeoff_time: jnp.ndarray  # s, leave the water at this time (floating before)
-    hover_time: jnp.ndarray  # s, hover this long before landing
+    plan_modes: jnp.ndarray  # (K,) int, MODES indices of the plan's steps
+    plan_times: jnp.ndarray  # (K,) s, planned time of each step (the least it lasts)
+    plan_positions: jnp.ndarray  # (K, 3) m, hover set-point of each step (NaN: where the step began)
+    plan_climbs: jnp.ndarray  # (K,) m, added to the height of the step's hover set-point
     descent_rate: jnp.ndarray  # m/s, sink rate of the landing set-point
     touch_height: jnp.ndarray  # m, CG height at which the rotors are cut
     vertical_tolerance: jnp.ndarray  # rad, nose-up pitch within this of vertical counts as vertical flight
     vertical_rate: jnp.ndarray  # rad/s, ... with body rates below this
     vertical_hold: jnp.ndarray  # s, ... held this long
+    transition: object = None  # TransitionInputs
+    vectored: object = None  # VectoredInputs
+    cpg: object = None  # CPGInputs
+
+
+def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=None, descent_rate=0.6,
+                touch_height=0.4, vertical_tolerance=np.radians(15.0), vertical_rate=0.5,
+                vertical_hold=0.5) -> SupervisorInputs:
+    """Supervisor inputs from a plan ``[(mode name, planned time s[, (x, y, z) m or None[, climb m]]), ...]``.
+
+    The position (hover steps only) is the set-point; without it (or None), the point where
+    the step began; ``climb`` is added to its height. Raises ValueError for an unknown mode, a
+    negative time, a mode whose controller inputs are missing, or a step the vehicle cannot be
+    in after the one before.
+    """
+    if not plan:
+        raise ValueError("the mission plan is empty")
+    modes, times, positions, climbs = [], [], [], []
+    for i, step in enumerate(plan):
+        if not 2 <= len(step) <= 4:
+            raise ValueError(f"plan step {i}: expected (mode, time s[, (x, y, z) or None[, climb m]]), got {step!r}")
+        name, dur = step[0], float(step[1])
+        if name not in MODES:
+            raise ValueError(f"plan step {i}: unknown mode {name!r}; known: {', '.join(MODES)}")
+        if not (math.isfinite(dur) and dur >= 0.0):
+            raise ValueError(f"plan step {i} ({name}): planned time {step[1]!r} must be >= 0 s")
+        given = len(step) >= 3 and step[2] is not None
+        pos = np.asarray(step[2], float) if given else np.full(3, np.nan)
+        climb = float(step[3]) if len(step) == 4 else 0.0
+        bad_pos = given and (pos.shape != (3,) or not np.all(np.isfinite(pos)))
+        if (given or climb) and (name != "hover" or bad_pos or not math.isfinite(climb)):
+            raise ValueError(f"plan step {i} ({name}): a set-point (x, y, z) m or a climb is for hover steps only")
+        needs = {"transition": transition, "level-flight": transition, "vectored-swimming": vectored,
+                 "flapping-swimming": cpg}
+        if name in needs and needs[name] is None:
+            raise ValueError(f"plan step {i} ({name}): no controller inputs for this mode were given")
+        modes.append(MODES.index(name))
+        times.append(dur)
+        positions.append(pos)
+        climbs.append(climb)
+    for i in range(1, len(modes)):
+        a, b = MODES[modes[i - 1]], MODES[modes[i]]
+        if b not in _NEXT[a]:
+            raise ValueError(f"plan step {i}: {b} cannot follow {a} (after {a}: {', '.join(_NEXT[a])})")
+    if "transition" in [MODES[m] for m in modes]:
+        for i, m in enumerate(modes):
+            if MODES[m] == "transition" and (i == 0 or i == len(modes) - 1 or
+                                             MODES[modes[i - 1]] not in ("hover", "level-flight")):
+                raise ValueError(f"plan step {i} (transition): must come between hover and level flight")
+    f = lambda v: jnp.asarray(v, jnp.float64)
+    return SupervisorInputs(exit_in, jnp.asarray(modes, jnp.int32), f(times), f(np.stack(positions)), f(climbs), f(descent_rate),
+                            f(touch_height), f(vertical_tolerance), f(vertical_rate), f(vertical_hold), transition,
+                            vectored, cpg)
+
+
+_NEXT = {  # which mode may follow which in a plan
+    "floating": ("water-exit", "vectored-swimming", "flapping-swimming"),
+    "water-exit": ("hover",),
+    "hover": ("transition", "water-entry"),
+    "transition": ("level-flight", "hover"),
+    "level-flight": ("transition",),
+    "water-entry": ("floating",),
+    "vectored-swimming": ("floating", "flapping-swimming"),
+    "flapping-swimming": ("floating", "vectored-swimming"),
+}
 
 
 def supervisor_inputs(exit_in: ExitInputs, takeoff_time=1.0, hover_time=3.0, descent_rate=0.6, touch_height=0.4,
-                      vertical_tolerance=np.radians(15.0), vertical_rate=0.5, vertical_hold=0.5) -> SupervisorInputs:
-    """Mission plan for the supervisor (times in s, rates in m/s and rad/s, angles in rad)."""
-    f = lambda v: jnp.asarray(v, jnp.float64)
-    return SupervisorInputs(exit_in, f(takeoff_time), f(hover_time), f(descent_rate), f(touch_height),
-                            f(vertical_tolerance), f(vertical_rate), f(vertical_hold))
+                      vertical_tolerance=np.radians(15.0), vertical_rate=0.5, vertical_hold=0.5,
+                      start_mode="floating") -> SupervisorInputs:
+    """The vertical cycle: (floating until ``takeoff_time``, water exit,) hover ``hover_time``
+    s, water entry, floating; from ``start_mode`` "floating" or "hover"."""
+    plan = [("floating", takeoff_time), ("water-exit", 0.0)] if start_mode == "floating" else []
+    if start_mode not in ("floating", "hover"):
+        raise ValueError(f"start_mode {start_mode!r}: only 'floating' or 'hover'")
+    plan += [("hover", hover_time), ("water-entry", 0.0), ("floating", 0.0)]
+    return plan_inputs(exit_in, plan, descent_rate=descent_rate, touch_height=touch_height,
+                       vertical_tolerance=vertical_tolerance, vertical_rate=vertical_rate, vertical_hold=vertical_hold)
 
 
 @pytree
 class SupervisorState:
+    step: jnp.ndarray  # int, index into the plan
     mode: jnp.ndarray  # int, index into MODES
     reason: jnp.ndarray  # int, index into REASONS of the last change
-    t_mode: jnp.ndarray  # s, when the current mode began
+    t_mode: jnp.ndarray  # s, when the current step began
     t_vertical: jnp.ndarray  # s, since when the vehicle has been in vertical flight (NaN: not)
     cut: jnp.ndarray  # bool, rotors cut during water entry
     target: jnp.ndarray  # (3,) m, hover set-point
+    heading: jnp.ndarray  # rad, yaw of the nose when the water exit began (hover keeps it); the plan's before
     exit: ExitState
     hover: HoverState
+    transition: object  # TransitionState (None without transition inputs)
+    vectored: object
+    cpg: object
 
 
 @dataclasses.dataclass(frozen=True)
 class Supervisor:
-    """The mode state machine of the module docstring; starts in ``start_mode`` (a MODES name)."""
+    """The mission state machine of the module docstring (runs at ``dt``, s)."""
 
     dt: float = 0.01
-    start_mode: str = "floating"
 
     def check_ctrl_dt(self, ctrl_dt: float):
         HoverController(self.dt).check_ctrl_dt(ctrl_dt)
 
+    def _subs(self):
+        from .gaits import CPGController
+        from .vectored import VectoredController
+
+        return TransitionController(self.dt), VectoredController(), CPGController(self.dt)
+
     def init(self, inputs: SupervisorInputs, state):
-        if self.start_mode not in ("floating", "hover"):
-            raise ValueError(f"Supervisor(start_mode={self.start_mode!r}): only 'floating' or 'hover'")
         dt = state.velocity_b.dtype
-        return SupervisorState(jnp.asarray(MODES.index(self.start_mode), jnp.int32), jnp.zeros((), jnp.int32),
-                               jnp.zeros((), dt), jnp.full((), jnp.nan, dt), jnp.zeros((), bool), state.position_e,
-                               WaterExitController(self.dt).init(inputs.exit, state),
-                               HoverController(self.dt).init(inputs.exit.hover, state))
+        tc, vc, cc = self._subs()
+        sub = lambda ctrl, inp: None if inp is None else ctrl.init(inp, state)
+        return SupervisorState(jnp.zeros((), jnp.int32), inputs.plan_modes[0].astype(jnp.int32),
+                               jnp.zeros((), jnp.int32), jnp.zeros((), dt), jnp.full((), jnp.nan, dt),
+                               jnp.zeros((), bool), self._target(inputs, 0, state.position_e),
+                               jnp.asarray(inputs.exit.hover.heading, dt), WaterExitController(self.dt).init(inputs.exit, state),
+                               HoverController(self.dt).init(inputs.exit.hover, state), sub(tc, inputs.transition),
+                               sub(vc, inputs.vectored), sub(cc, inputs.cpg))
+
+    @staticmethod
+    def _target(inputs, k, here):
+        sp = inputs.plan_positions[k]
+        return jnp.where(jnp.isnan(sp), here, sp) + jnp.stack([0.0, 0.0, 1.0]) * inputs.plan_climbs[k]
 
     def __call__(self, inputs: SupervisorInputs, cs: SupervisorState, t, state):
+        tc, vc, cc = self._subs()
         R = R_from_quat(state.quat_be)
         nose_up = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
         vertical = ((jnp.abs(nose_up - 0.5 * jnp.pi) < inputs.vertical_tolerance)
                     & (jnp.linalg.norm(state.omega_b) < inputs.vertical_rate))
         t_vert = jnp.where(vertical, jnp.where(jnp.isnan(cs.t_vertical), t, cs.t_vertical), jnp.nan)
         z = state.position_e[2]
-        mode = cs.mode
-        # ---- transitions (at most one per call), each with its reason
-        go_exit = (mode == FLOATING) & (t >= inputs.takeoff_time) & (cs.t_mode <= inputs.takeoff_time)  # once
-        go_hover = (mode == WATER_EXIT) & (cs.exit.phase == 1) & (t - t_vert >= inputs.vertical_hold)
-        go_entry = (mode == HOVER) & (t - cs.t_mode >= inputs.hover_time)
+        k, mode = cs.step, cs.mode
+        last = inputs.plan_modes.shape[0] - 1
+        prev_mode = inputs.plan_modes[jnp.maximum(k - 1, 0)]
+        tr_phase = cs.transition.phase if cs.transition is not None else jnp.zeros((), jnp.int32)
+        # ---- is the current step done? (then, its planned time over, the next one begins)
         cut = cs.cut | ((mode == WATER_ENTRY) & (z < inputs.touch_height))
-        go_float = (mode == WATER_ENTRY) & cut & (z < 0.0)
-        new_mode = jnp.where(go_exit, WATER_EXIT, jnp.where(go_hover, HOVER, jnp.where(go_entry, WATER_ENTRY,
-                             jnp.where(go_float, FLOATING, mode))))
-        reason = jnp.where(go_exit, 1, jnp.where(go_hover, 2, jnp.where(go_entry, 3, jnp.where(go_float, 5, cs.reason))))
-        reason = jnp.where((mode == WATER_ENTRY) & cut & ~cs.cut & ~go_float, 4, reason)
-        changed = new_mode != mode
-        t_mode = jnp.where(changed, t, cs.t_mode)
-        target = jnp.where(go_hover | go_entry, state.position_e, cs.target)
-        cut = jnp.where(go_float | go_exit, False, cut)
-        # ---- the controllers (all evaluated, one selected)
-        exit_state = jax_tree_where(go_exit, WaterExitController(self.dt).init(inputs.exit, state), cs.exit)
-        exit_state = dataclasses.replace(exit_state, t_start=jnp.where(go_exit, t, exit_state.t_start))
-        es_new, u_exit = WaterExitController(self.dt)(inputs.exit, exit_state, t, state)
+        done_reason = jnp.select(
+            [mode == WATER_EXIT, mode == TRANSITION, mode == WATER_ENTRY],
+            [jnp.where((cs.exit.phase == 1) & (t - t_vert >= inputs.vertical_hold), VERTICAL_HELD, -1),
+             jnp.where(prev_mode == HOVER, jnp.where(tr_phase == LEVEL_PHASE, LEVEL_REACHED, -1),
+                       jnp.where(tr_phase == HOVER_AGAIN, HOVERING_AGAIN, -1)),
+             jnp.where(cut & (z < 0.0), UNDER_SURFACE, -1)], TIME_OVER)
+        advance = (done_reason >= 0) & (t - cs.t_mode >= inputs.plan_times[k]) & (k < last)
+        k_new = jnp.where(advance, k + 1, k)
+        new_mode = inputs.plan_modes[k_new]
+        reason = jnp.where(advance, done_reason, cs.reason)
+        reason = jnp.where((mode == WATER_ENTRY) & cut & ~cs.cut & ~advance, ROTORS_OFF, reason)
+        t_mode = jnp.where(advance, t, cs.t_mode)
+        entering = lambda m: advance & (new_mode == m)
+        # hover set-point: the step's, or where it began; after a pitch-up, the transition's own
+        here = state.position_e
+        if cs.transition is not None:
+            here = jnp.where(mode == TRANSITION, cs.transition.target, here)
+        here_sp = self._target(inputs, k_new, here)
+        target = jnp.where(entering(HOVER) | entering(WATER_ENTRY), here_sp, cs.target)
+        cut = jnp.where(advance, False, cut)
+        # ---- the controllers (all evaluated, the mode's selected)
+        # the water exit (and hover after it) keeps the heading the vehicle has when it begins
+        psi = jnp.arctan2(R[1, 0], R[0, 0])
+        heading = jnp.where(entering(WATER_EXIT), psi, cs.heading)
+        exit_in = dataclasses.replace(inputs.exit, hover=dataclasses.replace(inputs.exit.hover, heading=heading))
+        exit_state = jax_tree_where(entering(WATER_EXIT), WaterExitController(self.dt).init(exit_in, state), cs.exit)
+        exit_state = dataclasses.replace(exit_state, t_start=jnp.where(entering(WATER_EXIT), t, exit_state.t_start))
+        es_new, u_exit = WaterExitController(self.dt)(exit_in, exit_state, t, state)
         es = jax_tree_where(new_mode == WATER_EXIT, es_new, exit_state)
+        # hover continues from the loops of the mode before (water exit or the transition)
+        hover_state = jax_tree_where(entering(HOVER) & (mode == WATER_EXIT), es.hover, cs.hover)
+        if cs.transition is not None:
+            hover_state = jax_tree_where(entering(HOVER) & (mode == TRANSITION), cs.transition.hover, hover_state)
         sink = jnp.where(new_mode == WATER_ENTRY, inputs.descent_rate * (t - t_mode), 0.0)
         sp = target - jnp.stack([0.0, 0.0, 1.0]) * sink
-        hover_in = dataclasses.replace(inputs.exit.hover, times=inputs.exit.hover.times[:1], positions=sp[None, :])
-        hover_state = jax_tree_where(go_hover, es.hover, cs.hover)  # hover continues from the exit's loops
+        hover_in = dataclasses.replace(exit_in.hover, times=exit_in.hover.times[:1], positions=sp[None, :])
         hs_new, u_hover = HoverController(self.dt)(hover_in, hover_state, t, state)
         flying = (new_mode == HOVER) | ((new_mode == WATER_ENTRY) & ~cut)
         hs = jax_tree_where(flying, hs_new, hover_state)
         n = state.rotor_speed.shape[0]
         dtype = state.velocity_b.dtype
-        tilt = inputs.exit.tilt
-        u_float = Controls(wing_angle_rad=jnp.stack([tilt, tilt, jnp.zeros_like(tilt)]), throttle=jnp.zeros((n,), dtype))
-        u_cut = Controls(wing_angle_rad=jnp.zeros((3,), dtype), throttle=jnp.zeros((n,), dtype))
+        u_float = Controls(wing_angle_rad=jnp.zeros((3,), dtype), throttle=jnp.zeros((n,), dtype))
+        u_cut = u_float
         u = jax_tree_where(new_mode == WATER_EXIT, u_exit, jax_tree_where(flying, u_hover,
                            jax_tree_where(new_mode == WATER_ENTRY, u_cut, u_float)))
-        return SupervisorState(new_mode.astype(jnp.int32), reason.astype(jnp.int32), t_mode, t_vert, cut, target, es,
-                               hs), u
+        ts = cs.transition
+        if ts is not None:  # transition and level flight
+            nose = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
+            start_over = entering(TRANSITION) & (mode == HOVER)
+            ts = dataclasses.replace(
+                ts, phase=jnp.where(start_over, PITCH_OVER, ts.phase).astype(jnp.int32),
+                t_phase=jnp.where(start_over, t, ts.t_phase), nose0=jnp.where(start_over, nose, ts.nose0),
+                z_int=jnp.where(start_over, 0.0, ts.z_int),
+                hover=jax_tree_where(start_over, cs.hover, ts.hover))
+            # the pitch-up begins when the plan leaves level flight
+            tr_in = dataclasses.replace(inputs.transition, start=jnp.full_like(t, jnp.inf),
+                                        back_start=jnp.where((new_mode == TRANSITION) & (mode != HOVER) &
+                                                             ((mode == LEVEL) | (ts.phase >= PITCH_UP)), t - 1.0,
+                                                             jnp.inf))
+            ts_new, u_tr = tc(tr_in, ts, t, state)
+            active = (new_mode == TRANSITION) | (new_mode == LEVEL)
+            ts = jax_tree_where(active, ts_new, ts)
+            u = jax_tree_where(active, u_tr, u)
+        vs = cs.vectored
+        if vs is not None:
+            vs_new, u_vec = vc(inputs.vectored, vs, t - t_mode, state)
+            vs = jax_tree_where(entering(VECTORED), vc.init(inputs.vectored, state), jax_tree_where(
+                new_mode == VECTORED, vs_new, vs))
+            u = jax_tree_where(new_mode == VECTORED, u_vec, u)
+        ps = cs.cpg
+        if ps is not None:
+            ps = jax_tree_where(entering(FLAPPING), cc.init(inputs.cpg, state), ps)
+            ps_new, u_cpg = cc(inputs.cpg, ps, t - t_mode, state)
+            ps = jax_tree_where(new_mode == FLAPPING, ps_new, ps)
+            u = jax_tree_where(new_mode == FLAPPING, u_cpg, u)
+        return SupervisorState(k_new.astype(jnp.int32), new_mode.astype(jnp.int32), reason.astype(jnp.int32), t_mode,
+                               t_vert, cut, target, heading, es, hs, ts, vs, ps), u
 
 
 def mode_log(time, ctrl_states: SupervisorState) -> list[dict]:
     """Every mode change of a run: time (s), from, to and reason."""
     t = np.asarray(time)
+    steps = np.asarray(ctrl_states.step)
     modes = np.asarray(ctrl_states.mode)
     reasons = np.asarray(ctrl_states.reason)
     cut = np.asarray(ctrl_states.cut)
-    log = [{"time_s": float(t[0]), "from": None, "to": MODES[int(modes[0])], "reason": REASONS[0]}]
+    log = [{"time_s": float(t[0]), "from": None, "to": MODES[int(modes[0])], "reason": REASONS[START]}]
     for i in range(1, len(t)):
-        if modes[i] != modes[i - 1]:
+        if steps[i] != steps[i - 1]:
             log.append({"time_s": float(t[i]), "from": MODES[int(modes[i - 1])], "to": MODES[int(modes[i])],
                         "reason": REASONS[int(reasons[i])]})
         elif cut[i] and not cut[i - 1]:
             log.append({"time_s": float(t[i]), "from": MODES[int(modes[i])], "to": MODES[int(modes[i])],
-                        "reason": REASONS[4]})
+                        "reason": REASONS[ROTORS_OFF]})
     return log
