@@ -62,9 +62,9 @@ def test_release_submerged_rises_surfaces_and_floats():
 
 
 def test_out_of_bounds_run_keeps_its_trajectory_up_to_the_failure():
-    r = run_scenario("drop", overrides=["env.bounds_z=[-0.1, 10]"])
+    r = run_scenario("drop", overrides=["env.bounds_z=[0.3, 10]"])  # the CG falls below 0.3 m in free fall
     assert r.status == 2
     assert r.fail_time is not None and 0.3 < r.fail_time < 2.0
     z = np.asarray(r.states.position_e)[:, 2]
     assert len(z) == round((r.fail_time - 0.01) / 0.01) + 1
-    assert z.min() >= -0.1  # all recorded states are inside the bounds
+    assert z.min() >= 0.3  # all recorded states are inside the bounds
