@@ -20,11 +20,25 @@ print(time.perf_counter() - t)
 """
 
 
-def compile_times(overrides: dict) -> tuple[float, float]:
+SINGLE_SNIPPET = r"""
+import json, sys
+sys.path.insert(0, sys.argv[4])
+from common import single_rate
+print(single_rate(json.loads(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])))
+"""
+
+
+def _env(extra: dict | None) -> dict:
+    env = dict(os.environ)
+    env.update(extra or {})
+    return env
+
+
+def compile_times(overrides: dict, extra_env: dict | None = None) -> tuple[float, float]:
     """First compilation of a one-second rollout in a fresh process: cold, then from the cache."""
     out = []
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, ZSPUFFIN_CACHE_DIR=cache)
+        env = dict(_env(extra_env), ZSPUFFIN_CACHE_DIR=cache)
         for _ in range(2):
             r = subprocess.run([sys.executable, "-c", COMPILE_SNIPPET, json.dumps(overrides)], capture_output=True,
                                text=True, env=env, check=True)
@@ -42,9 +56,24 @@ def best(fn, repeats: int) -> float:
     return min(times)
 
 
+def single_rate_subprocess(overrides: dict, seconds: float, repeats: int, extra_env: dict | None = None) -> float:
+    """``single_rate`` in a fresh process with ``extra_env`` (XLA reads its flags once per process)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    r = subprocess.run([sys.executable, "-c", SINGLE_SNIPPET, json.dumps(overrides), str(seconds), str(repeats), here],
+                       capture_output=True, text=True, env=_env(extra_env), check=True)
+    return float(r.stdout.strip().splitlines()[-1])
+
+
 def single_rate(overrides: dict, seconds: float, repeats: int) -> float:
     """RK4 steps per second of one vehicle (sim_dt 1 ms) after compilation."""
-    from zspuffin import Hold, load_vehicle, make_environment, make_state, rollout, zero_controls
+    from zspuffin import (
+        Hold,
+        load_vehicle,
+        make_environment,
+        make_state,
+        rollout,
+        zero_controls,
+    )
 
     p, env, u = load_vehicle(overrides=overrides), make_environment(), zero_controls()
     s = make_state((0.0, 0.0, 0.3))
@@ -57,7 +86,15 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
     """Vehicle-steps per second of jit(vmap(rollout)) over a batch of initial heights."""
     import jax
     import jax.numpy as jnp
-    from zspuffin import Hold, load_vehicle, make_environment, make_state, rollout, zero_controls
+
+    from zspuffin import (
+        Hold,
+        load_vehicle,
+        make_environment,
+        make_state,
+        rollout,
+        zero_controls,
+    )
     from zspuffin.sim import to_dtype
 
     p, env, u = load_vehicle(overrides=overrides), make_environment(), zero_controls()
@@ -68,6 +105,25 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
     return batch * seconds / 1e-3 / best(lambda: jax.block_until_ready(f(sb)), repeats)
 
 
+def passive_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:
+    """Vehicle-steps per second of zspuffin.batch.passive_rollout (batch last, split over the CPU devices)."""
+    import jax
+    import jax.numpy as jnp
+
+    from zspuffin import load_vehicle, make_environment, make_state, zero_controls
+    from zspuffin.batch import passive_rollout
+    from zspuffin.sim import to_dtype
+
+    p, env, u = load_vehicle(overrides=overrides), make_environment(), zero_controls()
+    sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, batch))
+    pb, eb, ub, sb = to_dtype(p, dtype), to_dtype(env, dtype), to_dtype(u, dtype), to_dtype(sb, dtype)
+    run = lambda: jax.block_until_ready(passive_rollout(pb, eb, sb, ub, seconds).final_state)
+    run()
+    return batch * seconds / 1e-3 / best(run, repeats)
+
+
 def header(title: str) -> str:
     import jax
-    return f"zspuffin {title} ({os.cpu_count()} CPUs, JAX {jax.__version__}, {jax.devices()[0].platform})"
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return (f"zspuffin {title} ({os.cpu_count()} CPUs, {len(jax.devices('cpu'))} JAX CPU devices, JAX {jax.__version__}, "
+            f"load average {load:.1f} at the end)")

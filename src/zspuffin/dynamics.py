@@ -21,13 +21,29 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import environment as envm
-from .frames import R_from_quat, cross, matTvec, matvec, quat_derivative, rotate_about_axis
 from .components.rotor import rotor_speed_derivative
 from .components.servo import servo_torque
 from .components.wing import lag_circulation, paper_averaged_thrust, section_loads
-from .types import Controls, Environment, State, VehicleParams, complete_state, pytree, replace
+from .frames import (
+    R_from_quat,
+    cross,
+    matTvec,
+    matvec,
+    quat_derivative,
+    rotate_about_axis,
+)
+from .types import (
+    Controls,
+    Environment,
+    State,
+    VehicleParams,
+    complete_state,
+    pytree,
+    replace,
+)
 
 EPS_SPEED = 1e-6  # m/s, regularises directions of zero relative velocity
+
 
 
 @pytree
@@ -61,12 +77,18 @@ def hold_controls(p: VehicleParams, controls: Controls) -> Held:
     return wing_geometry(p, controls.wing_angle_rad, controls.throttle, controls.wing_angle_rad)
 
 
+def _pick_angle(wing_angle, part):
+    """wing_angle[part] for parts 0-2 and 0 for part 3 (fixed), without a gather."""
+    zero = jnp.zeros(part.shape, wing_angle.dtype)
+    return jnp.where(part == 0, wing_angle[0], jnp.where(part == 1, wing_angle[1], jnp.where(part == 2, wing_angle[2], zero)))
+
+
 def wing_geometry(p: VehicleParams, wing_angle, throttle, command) -> Held:
     """Strip and rotor geometry with the wings at ``wing_angle`` (W1, W2, W3; rad)."""
     w = p.wings
-    # wing angles by part index [W1, W2, W3, fixed = 0]; strips and rotors pick theirs
-    angles = jnp.concatenate([wing_angle, jnp.zeros((1,), wing_angle.dtype)])
-    angle = angles[w.part]
+    # wing angles by part index [W1, W2, W3, fixed = 0]; strips and rotors pick theirs (a select
+    # chain, not a gather: XLA:CPU keeps loops with gathers out of its single-kernel path)
+    angle = _pick_angle(wing_angle, w.part)
     lever = rotate_about_axis(w.center0_b - w.hinge_b, w.hinge_axis_b, angle)
     center = w.hinge_b + lever
     chord = rotate_about_axis(w.chord_axis0_b, w.hinge_axis_b, angle)
@@ -83,7 +105,7 @@ def wing_geometry(p: VehicleParams, wing_angle, throttle, command) -> Held:
     z6, z3 = jnp.zeros_like(jac), jnp.zeros_like(dirs)
     ext = jnp.stack([jnp.concatenate([jac, z3], -1), jnp.concatenate([z6, dirs], -1)], 1)
     r = p.rotors
-    tilt = angles[r.part]
+    tilt = _pick_angle(wing_angle, r.part)
     hub = r.hinge_b + rotate_about_axis(r.hub0_b - r.hinge_b, r.hinge_axis_b, tilt)
     axis = rotate_about_axis(r.axis0_b, r.hinge_axis_b, tilt)
     return Held(center, chord, normal, arm, jac, ext, jnp.concatenate([center, chord, w.span_axis_b, normal], 0),
@@ -113,42 +135,52 @@ def _surface(env, pos, R, center_b, z, t):
     return envm.surface_elevation(env, x, y, t)
 
 
-def _box_fraction(p, z, eta, widths):
+def _box_fraction(p, z, eta, widths, fast=False):
     """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3),
-    and its derivative with respect to the surface height (1/m)."""
+    and its derivative with respect to the surface height (1/m). ``fast``: reciprocals instead
+    of divisions (environment.box_wetted_fraction_fast, equal to round-off)."""
     if p.cell_model == "linear":
         extent = jnp.sum(widths, -1)
         f = envm.wetted_fraction(z, eta, extent)
         return f, jnp.where((f > 0) & (f < 1), 1.0 / extent, 0.0)
+    if fast:
+        return envm.box_wetted_fraction_fast(z, eta, widths[..., 0], widths[..., 1], widths[..., 2])
     return envm.box_wetted_fraction(z, eta, widths, with_density=True)
 
 
-def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=None) -> Immersion:
+def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=None, elementwise=False,
+              fast_box=False) -> Immersion:
+    """Wetted fractions, submerged volume and its moment. ``elementwise`` writes the small matrix
+    products as broadcast sums (the passive model's form: no dot kernels; equal to round-off);
+    ``fast_box`` computes the box fractions with reciprocals (``_box_fraction``)."""
     R = R_from_quat(state.quat_be) if R is None else R
+    mv = (lambda m, x: jnp.sum(m * x, -1)) if elementwise else (lambda m, x: m @ x)
+    vm = (lambda x, m: jnp.sum(x[:, None] * m, 0)) if elementwise else (lambda x, m: x @ m)
     ez_b = R[2]  # inertial up, seen in body axes
     pos = state.position_e
     hull, w = p.hull, p.wings
     # box cells
     if hull.volume.shape[0] > 0:  # static: box cells
-        z_c = pos[2] + hull.center_b @ ez_b
-        f_cell, _ = _box_fraction(p, z_c, _surface(env, pos, R, hull.center_b, z_c, t), hull.size * jnp.abs(ez_b))
+        z_c = pos[2] + mv(hull.center_b, ez_b)
+        f_cell, _ = _box_fraction(p, z_c, _surface(env, pos, R, hull.center_b, z_c, t), hull.size * jnp.abs(ez_b),
+                                  fast_box)
     else:
         f_cell = jnp.zeros_like(hull.volume)
     # wing strips: one product gives heights and the vertical projections of the edges
     n = w.chord.shape[0]
-    proj = wg.projections @ ez_b
+    proj = mv(wg.projections, ez_b)
     z_s = pos[2] + proj[:n]
     widths = jnp.stack([w.chord * jnp.abs(proj[n:2 * n]), w.span * jnp.abs(proj[2 * n:3 * n]),
                         w.thickness_eq * jnp.abs(proj[3 * n:])], -1)
-    f_strip, d_strip = _box_fraction(p, z_s, _surface(env, pos, R, wg.center_b, z_s, t), widths)
+    f_strip, d_strip = _box_fraction(p, z_s, _surface(env, pos, R, wg.center_b, z_s, t), widths, fast_box)
     f_ell, c_ell, d_ell = ellipsoid_slice(p.ellipsoids, env, pos, R, t)
     v_cell = f_cell * hull.volume
     v_strip = f_strip * w.volume
     v_ell = f_ell * p.ellipsoids.volume
     vol = jnp.sum(v_cell) + jnp.sum(v_strip) + jnp.sum(v_ell)
-    arm = v_strip @ wg.center_b + jnp.sum(v_ell[:, None] * c_ell, 0)
+    arm = vm(v_strip, wg.center_b) + jnp.sum(v_ell[:, None] * c_ell, 0)
     if hull.volume.shape[0] > 0:
-        arm = arm + v_cell @ hull.center_b
+        arm = arm + vm(v_cell, hull.center_b)
     return Immersion(f_cell, f_ell, f_strip, vol, arm, vol / full_volume(p), d_strip, d_ell)
 
 
@@ -176,13 +208,19 @@ def ellipsoid_slice(el, env, pos, R, t):
     return frac, centroid, density
 
 
-def added_mass_matrix(p: VehicleParams, env: Environment, wg: Held, im: Immersion):
+def added_mass_matrix(p: VehicleParams, env: Environment, wg: Held, im: Immersion, elementwise=False):
     """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted parts.
 
     The fractions may carry a leading axis (several sets at once): the result is then (..., 6, 6).
+    ``elementwise``: the sums over the elements as broadcast sums (see ``immersion``).
     """
     scale = env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
-    flat = im.strip_fraction @ wg.added_mass_b + im.ellipsoid_fraction @ p.ellipsoids.added_mass.reshape(-1, 36)
+    ell_am = p.ellipsoids.added_mass.reshape(-1, 36)
+    if elementwise:
+        flat = (jnp.sum(im.strip_fraction[..., :, None] * wg.added_mass_b, -2)
+                + jnp.sum(im.ellipsoid_fraction[..., :, None] * ell_am, -2))
+    else:
+        flat = im.strip_fraction @ wg.added_mass_b + im.ellipsoid_fraction @ ell_am
     return scale * flat.reshape(flat.shape[:-1] + (6, 6))
 
 
@@ -428,19 +466,42 @@ def wing_loads(p: VehicleParams, env: Environment, state: State, nu_dot, t=0.0):
 def _strip_drag(p: VehicleParams, env: Environment, state: State, wg: Held, im: Immersion, R, wind_b, current_b, t):
     """Flat-plate normal drag and skin friction of the strips held at their angles (body wrench).
 
-    Strip velocities along [normal; chord] = J [v - v_wind; omega] - f (water - wind) . dir, with
-    the wave orbital velocity at each strip in its wet share.
+    Strip velocities along the normal and the chord = J [v - v_wind; omega] - f (water - wind) . dir,
+    with the wave orbital velocity at each strip in its wet share. Written as broadcast sums
+    over at most the strip count (no dot kernels: the passive model's single-kernel form).
     """
     w = p.wings
-    f2 = jnp.concatenate([im.strip_fraction, im.strip_fraction])
-    rel = wg.jacobian_ext @ jnp.concatenate([state.velocity_b - wind_b, state.omega_b, current_b - wind_b])
-    vel = rel[:, 0] - f2 * rel[:, 1]
+    n = w.chord.shape[0]
+    f = im.strip_fraction
+    jn, jc = wg.jacobian[:n], wg.jacobian[n:]
+    tw = jnp.concatenate([state.velocity_b - wind_b, state.omega_b])
+    cw = current_b - wind_b
+    vn = jnp.sum(jn * tw, -1) - f * jnp.sum(wg.normal_b * cw, -1)
+    vc = jnp.sum(jc * tw, -1) - f * jnp.sum(wg.chord_b * cw, -1)
     if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
         orb_b = matTvec(R, envm.orbital_velocity(env, state.position_e + matvec(R, wg.center_b), t))
-        vel = vel - f2 * jnp.concatenate([jnp.sum(orb_b * wg.normal_b, -1), jnp.sum(orb_b * wg.chord_b, -1)])
+        vn = vn - f * jnp.sum(orb_b * wg.normal_b, -1)
+        vc = vc - f * jnp.sum(orb_b * wg.chord_b, -1)
     area = w.chord * w.span
-    coef2 = jnp.concatenate([w.cd_normal * area, w.cf_chord * area])
-    return (-0.5 * envm.blend_density(env, f2) * coef2 * vel * jnp.abs(vel)) @ wg.jacobian
+    cd_area, cf_area = w.cd_normal * area, w.cf_chord * area
+    rho = envm.blend_density(env, f)
+    fn = -0.5 * rho * cd_area * vn * jnp.abs(vn)
+    fc = -0.5 * rho * cf_area * vc * jnp.abs(vc)
+    return jnp.sum(fn[:, None] * jn + fc[:, None] * jc, 0)
+
+
+def _entry_passive(p: VehicleParams, env: Environment, wg: Held, rates: Immersion, nu_r):
+    """``entry_wrench(p, env, wg, rates, nu_r)`` (6,) as broadcast sums (the passive model's form)."""
+    scale = env.rho_water / 1000.0
+    w = p.wings
+    n = w.chord.shape[0]
+    g6 = wg.jacobian[:n]
+    a = scale * rates.strip_fraction * w.added_mass_normal * jnp.sum(g6 * nu_r, -1)
+    b = scale * rates.strip_fraction * w.added_inertia_pitch * jnp.sum(w.span_axis_b * nu_r[3:], -1)
+    ell_m = jnp.sum((scale * rates.ellipsoid_fraction)[:, None, None] * p.ellipsoids.added_mass, 0)
+    ell = jnp.sum(ell_m * nu_r, -1)
+    strips = jnp.sum(a[:, None] * g6, 0) + jnp.concatenate([jnp.zeros((3,), a.dtype), jnp.sum(b[:, None] * w.span_axis_b, 0)])
+    return -p.entry_momentum * (strips + ell)
 
 
 def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, t, _general=False) -> State:
@@ -460,7 +521,8 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
     wing_rate = state.wing_rate if dynamic else jnp.zeros((3,), dt)
     if dynamic:
         wg = wing_geometry(p, state.wing_angle, wg.throttle, wg.command)
-    im = immersion(p, env, state, wg, t, R)
+    passive = p.wing_model == "potential" and not dynamic and not _general
+    im = immersion(p, env, state, wg, t, R, elementwise=passive)
 
     # ---- fluid velocities seen by the body (uniform wind and current; wave orbital at strips)
     current_b = matTvec(R, env.current_e)
@@ -484,24 +546,30 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
     # ---- wing strips. Passive model (potential flow, wings held): the strips' added mass joins the
     # body-level Kirchhoff terms (exact without wing rates, and cheaper); otherwise each strip has
     # its own loads and added-mass rows g9, e9 (wing rates are degrees of freedom)
-    passive = p.wing_model == "potential" and not dynamic and not _general
     if passive:
         strips = jnp.concatenate([_strip_drag(p, env, state, wg, im, R, wind_b, current_b, t), jnp.zeros((3,), dt)])
         z_dot = jnp.zeros_like(state.wagner)
-        M_body = added_mass_matrix(p, env, wg, im)
+        M_body = added_mass_matrix(p, env, wg, im, elementwise=True)
     else:
         strips, g9, e9, m_n, i_p, z_dot = strip_loads(p, env, state, wg, im, R, wind_b, current_b, wing_rate, t)
         M_body = (env.rho_water / 1000.0) * (im.ellipsoid_fraction @ p.ellipsoids.added_mass.reshape(-1, 36)).reshape(6, 6)
 
     # ---- rotors (they ride on the wings and tilt with them)
-    rot_gen, rotor_accel = rotor_wrench(p, env, state, wg, t, R, wind_b, current_b, wing_rate=wing_rate)
+    if passive:  # wings held: the body wrench alone (the same sums without the zero wing rates)
+        rot_body, rotor_accel = rotor_wrench(p, env, state, wg, t, R, wind_b, current_b)
+        rot_gen = jnp.concatenate([rot_body, jnp.zeros((3,), dt)])
+    else:
+        rot_gen, rotor_accel = rotor_wrench(p, env, state, wg, t, R, wind_b, current_b, wing_rate=wing_rate)
 
     # ---- body-level added mass (hull ellipsoids; with the strips in the passive model): Kirchhoff
     # form (Coriolis, Munk moment, current)
     # current constant in E: d/dt(v_c in body) = -omega x v_c, so M_A nu_r_dot adds M_A [omega x v_c; 0]
-    twists = jnp.stack([nu_r, jnp.concatenate([cross(om, current_b), jnp.zeros_like(om)])], 1)
-    products = M_body @ twists
-    pa, dcur = products[:, 0], products[:, 1]
+    if passive:  # the same products as broadcast sums
+        pa, dcur = jnp.sum(M_body * nu_r, -1), jnp.sum(M_body[:, :3] * cross(om, current_b), -1)
+    else:
+        twists = jnp.stack([nu_r, jnp.concatenate([cross(om, current_b), jnp.zeros_like(om)])], 1)
+        products = M_body @ twists
+        pa, dcur = products[:, 0], products[:, 1]
     pa1, pa2 = pa[:3], pa[3:]
     c_a = jnp.concatenate([cross(om, pa1), cross(om, pa2) + cross(nu_r[:3], pa1)])
     c_rb = jnp.concatenate([cross(om, p.mass * v), cross(om, matvec(p.inertia_b, om))])
@@ -511,13 +579,13 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
     if p.water_entry:  # static: entering elements take their added-mass momentum from the body
         rates = entering_rates(p, env, state, wg, im, R, t)
         if passive:
-            tau = tau + jnp.concatenate([entry_wrench(p, env, wg, rates, nu_r), jnp.zeros((3,), dt)])
+            tau = tau + jnp.concatenate([_entry_passive(p, env, wg, rates, nu_r), jnp.zeros((3,), dt)])
         else:
             tau = tau + entry_wrench(p, env, wg, rates, nu9_r, g9, e9)
 
     # ---- mass matrix: rigid body, servo rotors, added mass of strips and ellipsoids
     if passive:
-        M_A = jnp.zeros((9, 9), dt).at[:6, :6].set(M_body)
+        M_A = None  # only its 6x6 body block, M_body, enters below
     else:
         M_A = ((m_n[:, None] * g9).T @ g9 + (i_p[:, None] * e9).T @ e9).at[:6, :6].add(M_body)
     fixed = p.mount == "fixed"
@@ -533,7 +601,7 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
         nu_dot = jnp.zeros((6,), dt)
         angle_dot = rate_dot = jnp.zeros((3,), dt)
     else:
-        nu_dot = solve_spd(rigid_body_mass_matrix(p) + M_A[:6, :6], tau[:6])
+        nu_dot = solve_spd(rigid_body_mass_matrix(p) + (M_body if passive else M_A[:6, :6]), tau[:6])
         angle_dot = rate_dot = jnp.zeros((3,), dt)
 
     return State(

@@ -176,7 +176,11 @@ def box_wetted_fraction(z_center, eta, widths, with_density=False):
     boxes tiling a body then give its exact submerged volume at any attitude.
     With ``with_density`` also returns d(share)/d(eta), the PDF of that sum (1/m).
     """
-    w0, w1, w2 = widths[..., 0], widths[..., 1], widths[..., 2]
+    return box_wetted_fraction3(z_center, eta, widths[..., 0], widths[..., 1], widths[..., 2], with_density)
+
+
+def box_wetted_fraction3(z_center, eta, w0, w1, w2, with_density=False):
+    """``box_wetted_fraction`` with the three projected edge lengths as separate arrays."""
     a = jnp.maximum(jnp.maximum(w0, w1), w2)
     c = jnp.minimum(jnp.minimum(w0, w1), w2)
     b = w0 + w1 + w2 - a - c
@@ -205,6 +209,42 @@ def box_wetted_fraction(z_center, eta, widths, with_density=False):
         return jnp.where(y <= c, y * y / (2 * b * c), jnp.where(y <= b, (y - 0.5 * c) / b, 1.0 - r * r / (2 * b * c)))
 
     return frac, (G(x) - G(x - a)) / a
+
+
+def box_wetted_fraction_fast(z_center, eta, w0, w1, w2):
+    """(share, d(share)/d(eta)) as ``box_wetted_fraction3(..., with_density=True)``, with four
+    divisions in place of its fourteen (the same piecewise formulas): equal to it to round-off,
+    and several times cheaper in vectorized code, where the divisions dominate."""
+    a = jnp.maximum(jnp.maximum(w0, w1), w2)
+    c = jnp.minimum(jnp.minimum(w0, w1), w2)
+    b = w0 + w1 + w2 - a - c
+    tiny = 1e-6 * a
+    b = jnp.maximum(b, tiny)
+    c = jnp.maximum(c, tiny)
+    bc = b + c
+    x = jnp.clip(eta - z_center + 0.5 * (a + bc), 0.0, a + bc)
+    ib = 1.0 / b
+    ibc = ib / c  # 1 / (b c)
+    ibc6 = ibc / 6.0
+    k_b = c * c * (ib / 6.0) + 0.5 * (b - c)
+
+    def K(y):  # integral of the CDF of U(0, b) + U(0, c)
+        y = jnp.maximum(y, 0.0)
+        k_c = y * y * y * ibc6
+        k_mid = c * c * (ib / 6.0) + (y * y - c * y) * (0.5 * ib)
+        r = jnp.maximum(bc - y, 0.0)
+        k_top = k_b + (y - b) - (c * c * c - r * r * r) * ibc6
+        k_end = 0.5 * bc + (y - bc)
+        return jnp.where(y <= c, k_c, jnp.where(y <= b, k_mid, jnp.where(y <= bc, k_top, k_end)))
+
+    def G(y):  # CDF of U(0, b) + U(0, c)
+        y = jnp.clip(y, 0.0, bc)
+        r = bc - y
+        return jnp.where(y <= c, 0.5 * y * y * ibc, jnp.where(y <= b, (y - 0.5 * c) * ib, 1.0 - 0.5 * r * r * ibc))
+
+    # the last step stays a division: XLA then computes these once rather than fusing (and so
+    # recomputing) them into each of their users
+    return jnp.clip((K(x) - K(x - a)) / a, 0.0, 1.0), (G(x) - G(x - a)) / a
 
 
 def blend_density(env: Environment, frac):

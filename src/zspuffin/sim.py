@@ -10,15 +10,47 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from collections.abc import Callable
 from functools import partial
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from .dynamics import derivative_held, hold_controls
 from .frames import quat_normalize
-from .types import Controls, Environment, State, VehicleParams, complete_state, pytree, replace
+from .types import (
+    Controls,
+    Environment,
+    State,
+    VehicleParams,
+    complete_state,
+    pytree,
+    replace,
+)
+
+# XLA:CPU runs a while loop whose body touches less than this many bytes as one compiled
+# function (its "small while loop hoisting"); above it, every fused kernel of the body is a
+# separate thunk with its own dispatch cost (~0.1 us), which dominates a single vehicle's
+# RK4 step. The default threshold (1 KiB) leaves the physics loop out; 1 MiB takes in a single
+# vehicle's loop (~0.2 MB) and leaves large batches to the thunk runtime. See docs/speed.md.
+XLA_CPU_BACKEND_OPTIONS = "xla_cpu_small_while_loop_byte_threshold=1048576"
+
+
+def _tune_xla_cpu():
+    """Add XLA_CPU_BACKEND_OPTIONS to XLA_FLAGS unless the user set backend options already.
+
+    XLA reads XLA_FLAGS when JAX starts its CPU backend (the first computation), so this
+    takes effect when zspuffin is imported before anything has run; ZSPUFFIN_XLA_TUNING=0 turns it off.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get("ZSPUFFIN_XLA_TUNING", "1") == "0" or "xla_backend_extra_options" in flags:
+        return
+    os.environ["XLA_FLAGS"] = (flags + " --xla_backend_extra_options=" + XLA_CPU_BACKEND_OPTIONS).strip()
+
+
+_tune_xla_cpu()
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1

@@ -1,0 +1,430 @@
+"""Batched passive model: many vehicles at once, laid out so that XLA vectorizes over them.
+
+The passive model is the vehicle with its wings held (wing model ``potential``, ``ideal``
+servos): hull volume elements and ellipsoids, added mass in the mass matrix (Kirchhoff terms,
+Munk moment, water entry), hull damping, fuselage coefficients, strip drag and the rotors.
+:func:`passive_rollout` integrates it for a batch of initial states with the same RK4 step,
+quaternion projection and health checks as :func:`zspuffin.sim.rollout` with a ``Hold``
+controller; ``tests/test_speed_paths.py`` checks that the two agree.
+
+Layout ("structure of arrays", batch last): every per-vehicle quantity is an array whose
+trailing axis is the batch, vectors carry their components on the leading axis ((3, B)),
+per-element quantities are (elements, B) and the vehicle's constants broadcast along the batch
+((S, 1)). Each XLA kernel then runs one vectorized loop over the batch instead of many tiny
+per-vehicle operations, and there are no batched small matrix products. When JAX has several
+CPU devices (``use_all_cores()`` before the first computation) the batch is split over them
+with ``shard_map``, one core each. The same kernel with an empty batch shape is the single
+vehicle's passive derivative (:func:`passive_derivative`). See docs/speed.md.
+"""
+
+from __future__ import annotations
+
+import os
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import environment as envm
+from .components.rotor import rotor_speed_derivative
+from .dynamics import (
+    body_fluid_wrench,
+    full_volume,
+    hold_controls,
+    rigid_body_mass_matrix,
+)
+from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, rk4_step, steps_for
+from .types import Controls, Environment, State, VehicleParams, complete_state, pytree
+
+
+def use_all_cores(n: int | None = None):
+    """Give JAX one CPU device per core (call before the first JAX computation).
+
+    ``passive_rollout`` splits its batch over the CPU devices; JAX starts with one unless told.
+    Returns the number asked for; has no effect once JAX's CPU backend is running.
+    """
+    n = (os.cpu_count() or 1) if n is None else n
+    jax.config.update("jax_num_cpu_devices", int(n))
+    return n
+
+
+# --------------------------------------------------------------------------- SoA helpers
+def _cross(a, b):
+    """Cross product of vectors with their components on the leading axis."""
+    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _R(q):
+    """Rotation matrix rows R[i][j] (body -> inertial) of quaternions (4, ...), as frames.R_from_quat."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
+def _body(R, v_e):
+    """R^T v_e for a constant inertial vector (3,): its components in body axes."""
+    return jnp.stack([R[0][j] * v_e[0] + R[1][j] * v_e[1] + R[2][j] * v_e[2] for j in range(3)])
+
+
+@pytree
+class Kernel:
+    """Constants of the passive model at held controls, for a batch of ``nb`` trailing axes.
+
+    Contractions over the elements are matrix products (constant matrix @ (elements, B)): one
+    GEMM per sum. Element scalars that multiply per-vehicle arrays are (n, 1...).
+    """
+
+    cell_c: jax.Array  # (N, 3) hull cell centres
+    cell_size: jax.Array  # (3, N, 1...)
+    cell_vol: jax.Array  # (N, 1...)
+    proj: jax.Array  # (4S, 3) [mid-chords; chords; span axes; normals] at the held angles
+    strip_cT: jax.Array  # (3, S) mid-chords
+    jac: jax.Array  # (2S, 6) [[n, r x n]; [c, r x c]]
+    jacT: jax.Array  # (6, 2S)
+    dirs: jax.Array  # (2S, 3) [n; c]
+    spanT: jax.Array  # (3, S)
+    span_ax: jax.Array  # (S, 3)
+    chord: jax.Array  # (S, 1...)
+    span: jax.Array
+    thick: jax.Array
+    strip_vol: jax.Array
+    m_n: jax.Array  # (S, 1...) kg, fully wetted normal added mass
+    i_p: jax.Array  # (S, 1...) kg m^2, pitch added inertia
+    drag_area: jax.Array  # (2S, 1...) [cd_normal; cf_chord] * chord * span
+    am: jax.Array  # (36, S + E) fully wetted 6x6 added mass of each strip and ellipsoid, flattened
+    ell_c: jax.Array  # (3, E, 1...)
+    ell_semi: jax.Array  # (3, E, 1...)
+    ell_vol: jax.Array  # (E, 1...)
+    ell_am6: jax.Array  # (6 E, 6) the ellipsoids' added-mass matrices, stacked
+    rigid: jax.Array  # (6, 6, 1...) rigid-body mass matrix
+    hub: jax.Array  # (3, R, 1...) rotor hubs at the held angles
+    axis: jax.Array  # (3, R, 1...) thrust axes
+    throttle: jax.Array  # (R,)
+    full_volume: jax.Array
+
+
+def make_kernel(p: VehicleParams, controls: Controls, nb: int = 1) -> Kernel:
+    """The passive model's constants at ``controls`` for ``nb`` trailing batch axes."""
+    wg = hold_controls(p, controls)
+    ex = (1,) * nb
+    vec = lambda a: jnp.moveaxis(a, -1, 0).reshape((3, a.shape[0]) + ex)  # (n, 3) -> (3, n, 1...)
+    sca = lambda a: a.reshape(a.shape + ex)
+    w, el = p.wings, p.ellipsoids
+    area = w.chord * w.span
+    return Kernel(
+        cell_c=p.hull.center_b, cell_size=vec(p.hull.size), cell_vol=sca(p.hull.volume),
+        proj=wg.projections, strip_cT=wg.center_b.T, jac=wg.jacobian, jacT=wg.jacobian.T,
+        dirs=jnp.concatenate([wg.normal_b, wg.chord_b]), spanT=w.span_axis_b.T, span_ax=w.span_axis_b,
+        chord=sca(w.chord), span=sca(w.span), thick=sca(w.thickness_eq), strip_vol=sca(w.volume),
+        m_n=sca(w.added_mass_normal), i_p=sca(w.added_inertia_pitch),
+        drag_area=sca(jnp.concatenate([w.cd_normal * area, w.cf_chord * area])),
+        am=jnp.concatenate([wg.added_mass_b, el.added_mass.reshape(-1, 36)]).T,
+        ell_c=vec(el.center_b), ell_semi=vec(el.semi_axes), ell_vol=sca(el.volume),
+        ell_am6=el.added_mass.reshape(-1, 6), rigid=sca(rigid_body_mass_matrix(p)),
+        hub=vec(wg.rotor_hub_b), axis=vec(wg.rotor_axis_b), throttle=wg.throttle, full_volume=full_volume(p),
+    )
+
+
+def _check(p: VehicleParams):
+    if p.wing_model != "potential" or p.servo_model != "ideal":
+        raise ValueError("the batched passive model needs wing_aero.model = potential and servos.model = ideal "
+                         f"(got {p.wing_model!r}, {p.servo_model!r}); use jax.vmap(rollout) for the others")
+
+
+# --------------------------------------------------------------------------- the derivative
+def _rows(c, R, i):
+    """Row i of R dotted with body points: c (n, 3) -> (n, ...)."""
+    return c @ jnp.stack(R[i])
+
+
+def _surface(env, pos, R, c, z, t):
+    """Surface elevation over body points c (n, 3) whose heights z are known."""
+    if env.waves.amplitude.shape[0] == 0:  # static: calm water
+        return jnp.zeros_like(z)
+    return envm.surface_elevation(env, pos[0] + _rows(c, R, 0), pos[1] + _rows(c, R, 1), t)
+
+
+def _box(p, z, eta, w0, w1, w2):
+    if p.cell_model == "linear":
+        extent = w0 + w1 + w2
+        f = envm.wetted_fraction(z, eta, extent)
+        return f, jnp.where((f > 0) & (f < 1), 1.0 / extent, 0.0)
+    return envm.box_wetted_fraction_fast(z, eta, w0, w1, w2)
+
+
+def sum_ordered(terms):
+    out = terms[0]
+    for t in terms[1:]:
+        out = out + t
+    return out
+
+
+def _solve(M, b):
+    """Solve M x = b for SPD M (6, 6, ...) and b (6, ...): dynamics.solve_spd per vehicle, with
+    one reciprocal per pivot, on the whole batch at once."""
+    A = jnp.concatenate([M, b[:, None]], axis=1)
+    n = M.shape[0]
+    keep = jnp.eye(n, dtype=bool).reshape((n, n, 1) + (1,) * (b.ndim - 1))
+    for k in range(n):
+        row = A[k] * (1.0 / A[k, k])
+        A = jnp.where(keep[k], row[None], A - A[:, k:k + 1] * row[None])
+    return A[:, n]
+
+
+def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
+    """d/dt of a SoA state x = (position (3, ...), quat (4, ...), velocity (3, ...), omega (3, ...),
+    rotor speed (R, ...)): the passive branch of ``dynamics.derivative_held``, term by term."""
+    pos, q, v, om, w_rot = x
+    R = _R(q)
+    ez = jnp.stack(R[2])
+    g = env.gravity
+    scale = env.rho_water / 1000.0
+    # ---- immersion: box cells, strips (boxes), ellipsoids (exact caps)
+    if k.cell_vol.shape[0] > 0:  # static
+        zc = pos[2] + k.cell_c @ ez
+        aez = jnp.abs(ez)[:, None]
+        f_cell, _ = _box(p, zc, _surface(env, pos, R, k.cell_c, zc, t), k.cell_size[0] * aez[0],
+                         k.cell_size[1] * aez[1], k.cell_size[2] * aez[2])
+        v_cell = f_cell * k.cell_vol
+    ezs = ez[:, None]
+    n = k.chord.shape[0]
+    proj = k.proj @ ez  # (4S, ...): heights of the mid-chords, vertical components of the edges
+    z_s = pos[2] + proj[:n]
+    f_s, d_s = _box(p, z_s, _surface(env, pos, R, k.proj[:n], z_s, t), k.chord * jnp.abs(proj[n:2 * n]),
+                    k.span * jnp.abs(proj[2 * n:3 * n]), k.thick * jnp.abs(proj[3 * n:]))
+    z_e = pos[2] + _dot(k.ell_c, ezs)
+    eta_e = _surface(env, pos, R, jnp.moveaxis(k.ell_c.reshape(3, -1), 0, -1), z_e, t)
+    ge = k.ell_semi * ezs
+    ell = jnp.sqrt(ge[0] * ge[0] + ge[1] * ge[1] + ge[2] * ge[2])
+    f_e, depth, dfrac = envm.ball_cap((eta_e - z_e) / ell)
+    d_e = dfrac / ell
+    c_e = k.ell_c - k.ell_semi * (ge / ell[None]) * depth[None]
+    v_strip = f_s * k.strip_vol
+    v_ell = f_e * k.ell_vol
+    vol = jnp.sum(v_strip, 0)
+    arm = k.strip_cT @ v_strip + jnp.sum(v_ell[None] * c_e, 1)
+    if k.cell_vol.shape[0] > 0:
+        vol = jnp.sum(v_cell, 0) + vol
+        arm = arm + k.cell_c.T @ v_cell
+    vol = vol + jnp.sum(v_ell, 0)
+    fbar = vol / k.full_volume
+
+    # ---- fluid velocities, gravity, buoyancy, fuselage coefficients, damping
+    current_b, wind_b = _body(R, env.current_e), _body(R, env.wind_e)
+    v_fluid = wind_b + fbar * (current_b - wind_b)
+    rho_cg = envm.blend_density(env, fbar)
+    f_gb = -p.mass * g * ez + env.rho_water * g * vol * ez
+    m_buoy = env.rho_water * g * _cross(arm, ez)
+    f_body, m_body = body_fluid_wrench(p, rho_cg, v - v_fluid, om)
+    nu_r = jnp.concatenate([v - current_b, om])
+    ex = (1,) * (v.ndim - 1)
+    lin, quad = p.damping.linear.reshape((6,) + ex), p.damping.quadratic.reshape((6,) + ex)
+    damp = -fbar * (lin + quad * jnp.abs(nu_r)) * nu_r
+
+    # ---- strip drag (flat plate normal drag and skin friction), along [normals; chords]
+    f2 = jnp.concatenate([f_s, f_s])
+    vel = k.jac @ jnp.concatenate([v - wind_b, om]) - f2 * (k.dirs @ (current_b - wind_b))
+    if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
+        pe = jnp.stack([pos[i] + _rows(k.proj[:n], R, i) for i in range(3)], -1)
+        orb = envm.orbital_velocity(env, pe, t)  # (S, ..., 3) inertial
+        orb_b = [orb[..., 0] * R[0][j] + orb[..., 1] * R[1][j] + orb[..., 2] * R[2][j] for j in range(3)]
+        col = lambda j: k.dirs[:, j].reshape((-1,) + (1,) * (v.ndim - 1))
+        vel = vel - f2 * sum_ordered([jnp.concatenate([orb_b[j], orb_b[j]]) * col(j) for j in range(3)])
+    drag = k.jacT @ (-0.5 * envm.blend_density(env, f2) * k.drag_area * vel * jnp.abs(vel))
+
+    # ---- added mass of the wetted strips and ellipsoids (6x6 per vehicle, flattened)
+    bs = v.shape[1:]
+    M = (scale * (k.am @ jnp.concatenate([f_s, f_e]))).reshape((6, 6) + bs)
+
+    # ---- rotors (body wrench and rotor accelerations)
+    omx = om[:, None]
+    z_hub = pos[2] + _dot(k.hub, ezs)
+    eta_h = _surface(env, pos, R, jnp.moveaxis(k.hub.reshape(3, -1), 0, -1), z_hub, t)
+    f_hub = envm.sphere_wetted_fraction(z_hub, eta_h, (p.rotors.diameter / 2).reshape((-1,) + ex))
+    v_hub = v[:, None] + _cross(omx, k.hub) - (wind_b[:, None] + f_hub[None] * (current_b - wind_b)[:, None])
+    rho_hub, v_ax = envm.blend_density(env, f_hub), _dot(v_hub, k.axis)
+    if v.ndim == 1:
+        accel, (thrust, tau_m, _, _) = rotor_speed_derivative(p.rotors, p.battery, k.throttle, w_rot, rho_hub, v_ax)
+    else:  # the rotor model sums over the rotors of one vehicle: map it over the batch (trailing) axis
+        rsd = lambda tr, w, rho, va: rotor_speed_derivative(p.rotors, p.battery, tr, w, rho, va)
+        rsd = jax.vmap(rsd, in_axes=(None, -1, -1, -1), out_axes=-1)
+        accel, (thrust, tau_m, _, _) = rsd(k.throttle, w_rot, rho_hub, v_ax)
+    spin = p.rotors.spin.reshape((-1,) + ex)
+    f_rot = thrust[None] * k.axis
+    spin_axis = spin[None] * k.axis
+    h_rot = (p.rotors.inertia.reshape((-1,) + ex) * w_rot)[None] * spin_axis
+    m_each = -tau_m[None] * spin_axis - _cross(omx, h_rot)
+    rot_f = jnp.sum(f_rot, 1)
+    rot_m = jnp.sum(_cross(k.hub, f_rot), 1) + jnp.sum(m_each, 1)
+
+    # ---- Kirchhoff terms of the added mass (Coriolis, Munk moment, current)
+    pa = jnp.sum(M * nu_r[None], 1)
+    dcur = jnp.sum(M[:, :3] * _cross(om, current_b)[None], 1)
+    pa1, pa2 = pa[:3], pa[3:]
+    c_a = jnp.concatenate([_cross(om, pa1), _cross(om, pa2) + _cross(nu_r[:3], pa1)])
+    I = p.inertia_b
+    Iom = jnp.stack([I[i, 0] * om[0] + I[i, 1] * om[1] + I[i, 2] * om[2] for i in range(3)])
+    c_rb = jnp.concatenate([_cross(om, p.mass * v), _cross(om, Iom)])
+    tau = (jnp.concatenate([f_gb + f_body, m_buoy + m_body]) + damp - c_rb - c_a - dcur
+           + drag + jnp.concatenate([rot_f, rot_m]))
+
+    # ---- water entry: entering elements take their added-mass momentum from the body
+    if p.water_entry:  # static
+        v_up, spin_up = _dot(v, ez), _cross(ez, om)
+
+        def rate(c, density):
+            z_dot = v_up + c @ spin_up
+            if env.waves.amplitude.shape[0] > 0:  # static
+                z_dot = z_dot - envm.surface_elevation_rate(env, pos[0] + _rows(c, R, 0), pos[1] + _rows(c, R, 1), t)
+            return jnp.maximum(-density * z_dot, 0.0)
+
+        r_s = rate(k.proj[:n], d_s)
+        r_e = rate(jnp.moveaxis(k.ell_c.reshape(3, -1), 0, -1), d_e)
+        gnu = k.jac[:n] @ nu_r
+        enu = k.span_ax @ om
+        a = scale * r_s * k.m_n * gnu
+        b = scale * r_s * k.i_p * enu
+        ell_m = jnp.sum((k.ell_am6 @ nu_r).reshape((-1, 6) + bs) * (scale * r_e)[:, None], 0)
+        ent = k.jacT[:, :n] @ a + jnp.concatenate([jnp.zeros_like(om), k.spanT @ b]) + ell_m
+        tau = tau - p.entry_momentum * ent
+
+    # ---- mass matrix solve
+    if p.mount == "fixed":
+        nu_dot = jnp.zeros_like(tau)
+    else:
+        nu_dot = _solve(M + k.rigid, tau)
+    qd = 0.5 * jnp.stack([-q[1] * om[0] - q[2] * om[1] - q[3] * om[2],
+                          q[0] * om[0] + q[2] * om[2] - q[3] * om[1],
+                          q[0] * om[1] - q[1] * om[2] + q[3] * om[0],
+                          q[0] * om[2] + q[1] * om[1] - q[2] * om[0]])
+    pos_dot = jnp.stack([R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] for i in range(3)])
+    return (pos_dot, qd, nu_dot[:3], nu_dot[3:], accel)
+
+
+def passive_derivative(p: VehicleParams, env: Environment, state: State, controls: Controls, t=0.0) -> State:
+    """d(state)/dt of one vehicle through the batched kernel (empty batch shape); for checks."""
+    _check(p)
+    state = complete_state(p, state)
+    k = make_kernel(p, controls, nb=0)
+    x = (state.position_e, state.quat_be, state.velocity_b, state.omega_b, state.rotor_speed)
+    d = derivative_soa(p, env, k, x, t)
+    z = jnp.zeros_like(state.wing_angle)
+    return State(d[0], d[1], d[2], d[3], d[4], z, z, jnp.zeros_like(state.wagner))
+
+
+# --------------------------------------------------------------------------- rollout
+def _rk4(p, env, k, x, t, dt):
+    """sim.physics_step for the SoA state: one RK4 step (stages in a loop), then unit quaternions."""
+    new = rk4_step(lambda xx, tt: derivative_soa(p, env, k, xx, tt), x, t, dt)
+    qn = new[1] / jnp.sqrt(jnp.sum(new[1] * new[1], axis=0, keepdims=True))
+    return (new[0], qn) + new[2:]
+
+
+def _healthy(x, env):
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a), axis=0) for a in x]), axis=0)
+    pos = x[0]
+    inside = ((jnp.abs(pos[0]) <= env.bounds_xy) & (jnp.abs(pos[1]) <= env.bounds_xy)
+              & (pos[2] >= env.bounds_z[0]) & (pos[2] <= env.bounds_z[1]))
+    return finite, inside
+
+
+@pytree
+class BatchResult:
+    """A batched passive rollout: final states and health per vehicle (batch on the leading axis)."""
+
+    final_state: State  # the last healthy state of each vehicle, fields (B, ...)
+    status: jax.Array  # (B,) int, sim.STATUS_*
+    fail_time: jax.Array  # (B,) s, when the status left ok (nan if ok)
+    states: State | None  # with record=True: states at every control step, fields (B, n + 1, ...)
+    time: jax.Array | None  # with record=True: (n + 1,) s
+
+
+def _run(p, env, controls, x0, extra0, t0, n_ctrl, sub, sim_dt, ctrl_dt, record, unroll):
+    k = make_kernel(p, controls, nb=1)
+    dtype = x0[0].dtype
+    finite0, inside0 = _healthy(x0 + extra0, env)
+    ctrl_ok = jnp.all(jnp.isfinite(controls.wing_angle_rad))  # the held wing angles are part of the state
+    status0 = jnp.where(~finite0, STATUS_NONFINITE, jnp.where(~inside0, STATUS_OUT_OF_BOUNDS, STATUS_OK)).astype(jnp.int32)
+    fail0 = jnp.where(status0 != STATUS_OK, t0, jnp.asarray(jnp.nan, dtype))
+
+    def control_step(carry, j):
+        x, status, t_fail = carry
+        t = t0 + j * ctrl_dt
+        new, _ = jax.lax.scan(lambda s, i: (_rk4(p, env, k, s, t + i * sim_dt, sim_dt), None), x,
+                              jnp.arange(sub, dtype=dtype), unroll=unroll)
+        finite, inside = _healthy(new, env)
+        finite = finite & ctrl_ok
+        new_status = jnp.where(status != STATUS_OK, status,
+                               jnp.where(~finite, STATUS_NONFINITE, jnp.where(~inside, STATUS_OUT_OF_BOUNDS, STATUS_OK)))
+        good = new_status == STATUS_OK
+        x_out = tuple(jnp.where(good, a, b) for a, b in zip(new, x))
+        t_fail = jnp.where((status == STATUS_OK) & ~good, t + ctrl_dt, t_fail)
+        return (x_out, new_status, t_fail), (x_out if record else None)
+
+    (x, status, t_fail), xs = jax.lax.scan(control_step, (x0, status0, fail0), jnp.arange(n_ctrl, dtype=dtype))
+    return x, status, t_fail, xs
+
+
+@partial(jax.jit, static_argnames=("duration", "sim_dt", "ctrl_dt", "record", "unroll", "devices"))
+def passive_rollout(params: VehicleParams, env: Environment, states: State, controls: Controls, duration: float,
+                    sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, record: bool = False, unroll: int = 1,
+                    devices: int | None = None) -> BatchResult:
+    """Simulate a batch of passive vehicles for ``duration`` s (controls held, shared by all).
+
+    ``states`` stacks the initial states on a leading batch axis (as for ``jax.vmap(rollout)``);
+    params, environment and controls are shared. The result equals ``jax.vmap`` of
+    ``rollout(params, env, state, Hold(), controls, duration, sim_dt, ctrl_dt, t0)`` (final
+    state, status, fail time; with ``record`` the states at each control step) to round-off.
+    The batch is split over ``devices`` CPU devices (default: all that JAX has, when they divide
+    the batch). float32 runs: cast params, env, states and controls with ``sim.to_dtype``.
+    """
+    _check(params)
+    n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
+    states = complete_state(params, states)
+    batch = states.velocity_b.shape[0]
+    dtype = states.position_e.dtype
+    t0 = jnp.asarray(t0, dtype)
+    # SoA: components first, batch last
+    x0 = tuple(a.T for a in (states.position_e, states.quat_be, states.velocity_b, states.omega_b, states.rotor_speed))
+    run = partial(_run, n_ctrl=n_ctrl, sub=sub, sim_dt=sim_dt, ctrl_dt=ctrl_dt, record=record, unroll=unroll)
+    cpus = jax.devices("cpu")
+    n_dev = len(cpus) if devices is None else devices
+    n_dev = max(1, min(n_dev, len(cpus)))
+    while batch % n_dev:
+        n_dev -= 1
+    if n_dev > 1:
+        from jax.sharding import Mesh
+        from jax.sharding import PartitionSpec as P
+
+        mesh = Mesh(np.array(cpus[:n_dev]), ("batch",))
+        lead = P(None, "batch")
+        run = jax.shard_map(run, mesh=mesh, in_specs=(P(), P(), P(), lead, lead, P()),
+                            out_specs=(lead, P("batch"), P("batch"), P(None, None, "batch")), check_vma=False)
+    # the wing angles, rates and Wagner states only enter the first health check (they are held)
+    extra0 = (states.wing_angle.T, states.wing_rate.T, states.wagner.reshape(batch, -1).T)
+    x, status, t_fail, xs = run(params, env, controls, x0, extra0, t0)
+    ideal = jnp.broadcast_to(controls.wing_angle_rad, (batch, 3)).astype(dtype)
+    final = State(x[0].T, x[1].T, x[2].T, x[3].T, x[4].T, ideal, jnp.zeros_like(ideal), states.wagner)
+    if not record:
+        return BatchResult(final, status, t_fail, None, None)
+    first = (states.position_e, states.quat_be, states.velocity_b, states.omega_b, states.rotor_speed)
+    # (n, components, B) -> (B, n + 1, components), the layout of jax.vmap(rollout).state
+    hist = [jnp.concatenate([f[:, None], jnp.transpose(h, (2, 0, 1))], 1) for f, h in zip(first, xs)]
+    n1 = n_ctrl + 1
+    later = jnp.broadcast_to(ideal[:, None], (batch, n_ctrl, 3))
+    wing = jnp.concatenate([states.wing_angle[:, None], later], 1)
+    rate = jnp.concatenate([states.wing_rate[:, None], jnp.zeros_like(later)], 1)
+    wagner = jnp.broadcast_to(states.wagner[:, None], (batch, n1) + states.wagner.shape[1:])
+    traj = State(*hist, wing, rate, wagner)
+    times = jnp.concatenate([t0[None], (t0 + jnp.arange(n_ctrl, dtype=dtype) * ctrl_dt) + ctrl_dt])
+    return BatchResult(final, status, t_fail, traj, times)
+
+
+__all__ = ["BatchResult", "Kernel", "derivative_soa", "make_kernel", "passive_derivative", "passive_rollout",
+           "use_all_cores"]
