@@ -374,12 +374,8 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
     differentiation) times the inertia, so a
     commanded body moment M maps to wing-angle changes B^T (B B^T + damping I)^-1 J^-1 M.
     """
-    import jax
-
     from .. import trim as trim_mod
-    from ..dynamics import derivative_held, hold_controls
     from ..environment import make_environment
-    from ..types import replace
 
     env = make_environment() if env is None else env
     row = trim_mod.trim_level(p, speed, env)
@@ -388,16 +384,7 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
     x = jnp.asarray(row["x"])
     pi = dataclasses.replace(p, servo_model="ideal")
     s, u = trim_mod._trim_state(pi, speed, x)
-    s = replace(s, wagner=trim_mod._fixed_point(pi, env, s, hold_controls(pi, u), 6))
-
-    def omega_dot(wings):  # steady response: the wings' Wagner states settle to the new angles
-        uu = Controls(wing_angle_rad=wings, throttle=u.throttle)
-        sw = replace(s, wing_angle=wings)
-        held = hold_controls(pi, uu)
-        sw = replace(sw, wagner=trim_mod._fixed_point(pi, env, sw, held, 6))
-        return derivative_held(pi, env, sw, held, 0.0).omega_b
-
-    B = np.asarray(jax.jacfwd(omega_dot)(u.wing_angle_rad))  # (3 rates, 3 wings) rad/s^2 per rad
+    B = np.asarray(_wing_response(pi, env, s, u))  # (3 rates, 3 wings) rad/s^2 per rad
 
     J = np.asarray(p.inertia_b)
     alloc = B.T @ np.linalg.inv(B @ B.T + damping * np.trace(B @ B.T) * np.eye(3)) @ np.linalg.inv(J)
@@ -415,6 +402,33 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
     return LevelInputs(f(x[0]), f(x[1]), f(u.wing_angle_rad), f(speed), f(alloc), f(J), f(gains),
                        f(lv["attitude_gain"]), f(lv["rate_gain"]), f(lv["max_deflection"]), f(yaw_throttle), f(speed),
                        f(altitude), f(heading))
+
+
+def _wing_response_impl(pi: VehicleParams, env, s, u):
+    """Steady d(omega')/d(wing angles) at a trim state (ideal servos): the wings' Wagner states
+    settle to the new angles (their fixed point), forward-mode differentiation."""
+    from .. import trim as trim_mod
+    from ..dynamics import derivative_held, hold_controls
+    from ..types import replace
+
+    s = replace(s, wagner=trim_mod._fixed_point(pi, env, s, hold_controls(pi, u), 6))
+
+    def omega_dot(wings):
+        uu = Controls(wing_angle_rad=wings, throttle=u.throttle)
+        sw = replace(s, wing_angle=wings)
+        held = hold_controls(pi, uu)
+        sw = replace(sw, wagner=trim_mod._fixed_point(pi, env, sw, held, 6))
+        return derivative_held(pi, env, sw, held, 0.0).omega_b
+
+    import jax
+
+    return jax.jacfwd(omega_dot)(u.wing_angle_rad)
+
+
+def _wing_response(pi, env, s, u):
+    import jax
+
+    return jax.jit(_wing_response_impl)(pi, env, s, u)
 
 
 @pytree
