@@ -88,3 +88,27 @@ def test_state_source_switch_runs_the_controller_on_the_sensed_estimate():
         run_scenario("drop", duration=0.3, overrides=["sim.sensor_seed=3"])
     with pytest.raises(ConfigError, match="expected one of true, sensed"):
         run_scenario("drop", duration=0.3, overrides=["sim.state=estimated"])
+
+
+def test_a_plan_with_vectored_swimming_runs_the_pilot_profile_from_the_step_start():
+    from zspuffin.control.supervisor import plan_inputs
+    from zspuffin.control.vectored import vectored_inputs
+    from zspuffin.scenarios import VECTORED, _floating_state, vectored_profile
+
+    p, env = load_vehicle(), make_environment()
+    plan = [("floating", 0.5), ("vectored-swimming", 3.0), ("floating", 0.0)]
+    inputs = plan_inputs(exit_inputs(p, load_flight_config()), plan, vectored=vectored_inputs(VECTORED, vectored_profile(p)))
+    tr = rollout(p, env, _floating_state(p, env), Supervisor(), inputs, 4.5)
+    assert int(tr.status) == 0
+    changes = [(e["to"], e["time_s"]) for e in mode_log(tr.time, tr.ctrl_states)[1:]]
+    assert [c[0] for c in changes] == ["vectored-swimming", "floating"]
+    assert changes[0][1] == pytest.approx(0.5, abs=0.011) and changes[1][1] == pytest.approx(3.5, abs=0.011)
+    t = np.asarray(tr.time)
+    thr = np.asarray(tr.controls.throttle)
+    swim = (t > 0.5) & (t < 3.5)
+    assert np.all(thr[~swim] < 1e-9) and thr[swim].max() > 0.05  # rotors only while swimming
+    # the pilot profile starts from its own t = 0 at the step's start: zero throttle there
+    assert thr[np.argmax(t > 0.5)].max() < 0.05
+    z = np.asarray(tr.state.position_e)[:, 2]
+    x = np.asarray(tr.state.position_e)[:, 0]
+    assert z[swim].min() < -0.1 and x[-1] - x[0] > 0.3  # dived and moved forward
