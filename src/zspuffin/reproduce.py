@@ -80,7 +80,7 @@ SHARED_COMPILATION = (("drop", "release-submerged"), FLAPPING)
 # rough cost (s, a first run on the 2-core machine, compilation included), to start the costliest first
 EXPECTED_S = {"water-entry": 50.0, "cpg-transitions": 33.0, "drop": 32.0, "release-submerged": 3.0,
               "vectored-propulsion": 30.0, "flapping-test1": 23.0, "flapping-test2": 2.5, "flapping-yaw-x1": 2.5,
-              "flapping-yaw-x2": 2.5, "water-exit": 20.0, "trim": 6.0}
+              "flapping-yaw-x2": 2.5, "water-exit": 20.0, "blueprint": 75.0, "trim": 6.0}
 
 
 def compile_families(names) -> list[list[str]]:
@@ -444,9 +444,11 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
             "machine": machine(), "versions": _versions(), "git_commit": _git_commit(),
             "vehicle": str(vehicle) if vehicle is not None else "zs_puffin (built-in)",
             "targets_file": str(default_targets_path()), "duration_override_s": duration,
-            "trim_speeds_mps": list(trim_speeds), "trim_status": trim_status, "none_means": {**NONE_MEANS, "t_*_s (other first times)": none_meaning("t_x_s")},
+            "trim_speeds_mps": list(trim_speeds), "trim_status": trim_status,
+            "none_means": {**NONE_MEANS, "t_*_s (other first times)": none_meaning("t_x_s")},
             "figures": {}, "problems": problems, "ok": not problems,
-            "timing": {"setup_s": setup_s, "simulate_s": simulate_s, "workers": workers, "trim_s": trim_s, "figures_s": 0.0, "report_s": 0.0, "total_s": 0.0},
+            "timing": {"setup_s": setup_s, "simulate_s": simulate_s, "workers": workers, "trim_s": trim_s,
+                       "figures_s": 0.0, "report_s": 0.0, "total_s": 0.0},
         },
     }
     _write_json(out / "results.json", results)  # the data first: a failed figure loses nothing
