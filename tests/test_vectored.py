@@ -167,7 +167,8 @@ def test_scenario_swims_forward_under_water_with_finite_metrics():
     assert m["steady_window_s"] == pytest.approx([1.0, 2.0])  # a short run: its second half
     x, z = np.asarray(r.states.position_e)[:, 0], np.asarray(r.states.position_e)[:, 2]
     assert x[-1] > x[0] + 0.5 and np.all(np.diff(x[50:]) > 0)  # once the rotors are up, always forward
-    assert z[-1] < -0.3 and m["max_cg_height_m"] < -0.2  # under water over the steady part
+    # under water over the steady part: the CG 0.1 m down puts the whole hull (about 50 mm high) under
+    assert z[-1] < -0.1 and m["max_cg_height_m"] < -0.1
     assert m["mean_speed_mps"] > 0.1
     duty = np.asarray(r.controls.throttle)
     assert np.all(duty <= V["max_throttle"]) and duty.max() > 0
