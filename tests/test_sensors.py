@@ -133,10 +133,11 @@ def test_random_walk_bias_variance_grows_linearly_in_time_whatever_the_call_rate
 
 # --------------------------------------------------------------------------- sample and hold
 def test_each_sensor_changes_only_at_its_own_rate():
-    sp = replace(SP, gyro_rate=jnp.asarray(50.0, jnp.float64))
+    sp = replace(SP, gyro_rate=jnp.asarray(50.0, jnp.float64), baro_resolution=jnp.zeros(()))  # no repeated steps
     state = make_state(position_e=(0.0, 0.0, 0.3))  # GPS and pitot above water: all report
     _, m, _ = record(sp, state)
-    expected = {"gyro_b": 50.0, "accel_b": 100.0, "depth": 20.0, "gps_position_e": 5.0, "airspeed": 50.0}
+    expected = {"gyro_b": 50.0, "accel_b": 100.0, "depth": 20.0, "gps_position_e": 5.0, "airspeed": 50.0,
+                "baro_altitude": 50.0}
     for field, rate in expected.items():
         x = np.asarray(getattr(m, field)).reshape(N, -1)
         changed = np.nonzero(np.any(np.diff(x, axis=0) != 0, axis=1))[0] + 1  # calls with a new value
@@ -257,10 +258,77 @@ def test_estimator_takes_z_from_depth_under_water_and_x_y_z_from_the_gps_in_the_
     est0 = replace(estimator_init(under), position_e=jnp.asarray([3.0, -2.0, 0.0]))
     _, est = run_estimator(SP0, under, est0)
     np.testing.assert_allclose(est.position_e, [3.0, -2.0, -1.5], atol=1e-6)
+    # in the air: x, y from the GPS, z from the barometer (exact without its 1 Pa steps, within half
+    # a step with them); with the barometer's port wet (its reading below -1 m) z from the GPS
     air = make_state(position_e=(3.0, -2.0, 4.0))
     est0 = replace(estimator_init(air), position_e=jnp.zeros(3))
+    _, est = run_estimator(replace(SP0, baro_resolution=jnp.zeros(())), air, est0)
+    np.testing.assert_allclose(est.position_e, [3.0, -2.0, 4.0], atol=1e-4)  # the 0.1 rad/s GPS loop after 60 s
     _, est = run_estimator(SP0, air, est0)
-    np.testing.assert_allclose(est.position_e, [3.0, -2.0, 4.0], atol=1e-5)
+    step = float(SP0.baro_resolution / (ENV.rho_air * ENV.gravity))
+    np.testing.assert_allclose(est.position_e[:2], [3.0, -2.0], atol=1e-4)
+    assert abs(float(est.position_e[2]) - 4.0) <= 0.5 * step + 1e-9
+    blocked = replace(SP0, baro_dynamic_coefficient=jnp.asarray(-1e5))  # reads far below -1 m: taken as wet
+    moving = make_state(position_e=(3.0, -2.0, 4.0), velocity_b=(0.0, 0.0, 1e-3))
+    _, est = run_estimator(blocked, moving, replace(estimator_init(moving), position_e=jnp.zeros(3)))
+    assert float(est.position_e[2]) == pytest.approx(4.0, abs=0.05)  # the GPS (slow loop, 60 s)
+
+
+def test_barometer_reads_the_pressure_altitude_of_its_port_in_air_and_the_hydrostatic_pressure_under_water():
+    sp = replace(SP0, baro_resolution=jnp.zeros(()))
+    r = np.asarray(sp.baro_position_b)
+    rho_a, rho_w, g = float(ENV.rho_air), float(ENV.rho_water), G
+    ang = (0.3, -0.2, 0.5)
+    for z in (5.0, 0.2):
+        s = make_state(position_e=(1.0, 2.0, z), euler_zxy=ang)
+        _, m = one_step(sp, sensor_init(sp, KEY), s, at_rest(s), ENV, 0.0)
+        port = z + (np.asarray(R_zxy(*ang)) @ r)[2]
+        assert float(m.baro_altitude) == pytest.approx(port, abs=1e-12)
+    # port 0.3 m under flat water: dp = rho_w g 0.3, a pressure altitude of -0.3 rho_w / rho_a (hundreds of m)
+    s = make_state(position_e=(0.0, 0.0, -0.3 - float(r[2])))
+    _, m = one_step(sp, sensor_init(sp, KEY), s, at_rest(s), ENV, 0.0)
+    assert float(m.baro_altitude) == pytest.approx(-0.3 * rho_w / rho_a, rel=1e-12)
+    # under a wave crest: the water column above the port plus the air column down to the surface
+    env = make_environment(waves=regular_wave(0.4, 2.0))
+    s = make_state(position_e=(0.7, 0.0, -0.1 - float(r[2])))
+    _, m = one_step(sp, sensor_init(sp, KEY), s, at_rest(s, env), env, 0.3)
+    eta = float(surface_elevation(env, jnp.asarray(0.7 + r[0]), jnp.asarray(r[1]), 0.3))
+    dp = -rho_a * g * eta + rho_w * g * (eta + 0.1)
+    assert float(m.baro_altitude) == pytest.approx(-dp / (rho_a * g), rel=1e-12)
+    # a static-port error c q lowers the reading by c V^2 / (2 g)
+    c, V = 0.05, 20.0
+    s = make_state(position_e=(0.0, 0.0, 10.0), velocity_b=(V, 0.0, 0.0))
+    _, m = one_step(replace(sp, baro_dynamic_coefficient=jnp.asarray(c)), sensor_init(sp, KEY), s, at_rest(s), ENV, 0.0)
+    assert float(m.baro_altitude) == pytest.approx(10.0 + float(r[2]) - c * V**2 / (2 * g), abs=1e-12)
+    # the output steps are the resolution's (1 Pa), noise and bias as configured
+    levels = [float(one_step(SP, sensor_init(SP, k), s, at_rest(s), ENV, 0.0)[1].baro_altitude)
+              for k in jax.random.split(KEY, 20)]
+    dp_steps = -np.asarray(levels) * rho_a * g / float(SP.baro_resolution)
+    np.testing.assert_allclose(dp_steps, np.round(dp_steps), atol=1e-6)
+
+
+def test_height_estimate_follows_a_climb_out_of_the_water():
+    # level, climbing at a steady 1 m/s from 1 m under water to 9 m (10 s): the specific force is that at
+    # rest. Shipped sensors: under water z from depth; once the depth port is out, from the barometer.
+    # The estimate's error is the barometer's own offset (1.2 Pa turn-on, 0.5 Pa/sqrt(s) walk: sigma
+    # 0.15 m over the climb), plus the filter's share (noise through the 2 rad/s loop 2.2 cm, the
+    # accelerometer bias over w^2, 1.3 cm sigma), the 50 Hz hold (up to 2 cm old at 1 m/s) and its
+    # settling after the hand-over.
+    t = jnp.asarray(T)
+    states = jax.vmap(lambda z: make_state(position_e=jnp.stack([0.0 * z, 0.0 * z, z]), velocity_b=(0.0, 0.0, 1.0)))(
+        -1.0 + t)
+    ss, m, est = simulate(SP, KEY, states, estimator_init(jax.tree.map(lambda a: a[0], states)))
+    z, z_est = -1.0 + T, np.asarray(est.position_e)[:, 2]
+    err = z_est - z
+    offset = -np.asarray(ss.baro_bias) / float(ENV.rho_air * ENV.gravity)  # the barometer's offset, m
+    port_z = z + float(SP.depth_position_b[2])
+    wet = port_z < -0.05
+    assert np.abs(err[wet]).max() < 0.06  # depth: 1 cm offset, and its 20 Hz samples are up to 5 cm old at 1 m/s
+    climb = (port_z > 0.5) & (T <= 10.0)  # 0.5 m after the hand-over (0.5 s), up to 9 m
+    assert np.abs(err[climb] - offset[climb]).max() < 0.1
+    assert np.abs(err[climb]).max() < 0.1 + np.abs(offset[climb]).max()
+    print("max |error| under water", np.abs(err[wet]).max(), "climbing", np.abs(err[climb]).max(),
+          "less the barometer offset", np.abs(err[climb] - offset[climb]).max())
 
 
 # --------------------------------------------------------------------------- the switch
@@ -363,3 +431,23 @@ def test_sensor_file_values_and_errors():
         sensors_from_dict(bad, "s.toml")
     with pytest.raises(SensorFileError, match="cannot be read"):
         load_sensors("/nonexistent/sensors.toml")
+
+
+# --------------------------------------------------------------------------- the sensed water exit
+def test_water_exit_on_the_sensed_state_completes_into_hover():
+    # the belly-sitter exit with the controller on the estimate (sensor seed 0): it reaches vertical
+    # flight (nose within 15 deg of vertical, rates below 0.5 rad/s for 1 s) and holds a height near
+    # that of the run on the true state. Measured: vertical from 5.3 s (true state: 2.8 s), final
+    # height 1.98 m (true state 1.96 m). Bounds: vertical within the 8 s run; the height within 0.5 m,
+    # about three times the barometer's offset (1.2 Pa, 0.1 m) plus its walk over 8 s (0.12 m)
+    from zspuffin.runner import run_scenario
+
+    true = run_scenario("water-exit").metrics
+    r = run_scenario("water-exit", overrides=["sim.state=sensed"])
+    m = r.metrics
+    assert r.status == 0 and m["t_vertical_flight_s"] is not None and m["t_vertical_flight_s"] < 8.0
+    assert abs(m["final_cg_height_m"] - true["final_cg_height_m"]) < 0.5
+    assert m["final_nose_up_deg"] > 75.0
+    est = np.asarray(r.ctrl_states.estimate.position_e)[:, 2]
+    z = np.asarray(r.states.position_e)[:, 2]
+    assert np.abs(est - z).max() < 0.5  # the height estimate follows the exit and the climb

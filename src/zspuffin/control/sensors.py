@@ -1,4 +1,4 @@
-"""Sensors (IMU, depth, GPS, airspeed), an attitude and position estimator, and the switch that
+"""Sensors (IMU, depth, GPS, airspeed, barometer), an attitude and position estimator, and the switch that
 lets a controller run on the sensed or the true state (docs/sensors.md).
 
 Everything here is pure JAX with explicit PRNG keys (legacy ``uint32 (2,)`` keys, so that logged
@@ -32,7 +32,7 @@ from ..params import VehicleFileError, _Section, check_meta, read_toml, reraise_
 from ..types import Environment, State, pytree, replace
 
 SAMPLE_TOLERANCE = 1e-3  # of a sample period: a call this early still takes the sample
-SENSORS = ("gyro", "accelerometer", "depth", "gps", "airspeed")  # order of SensorState.last_sample
+SENSORS = ("gyro", "accelerometer", "depth", "gps", "airspeed", "baro")  # order of SensorState.last_sample
 StateSource = Literal["true", "sensed"]
 STATE_SOURCES = ("true", "sensed")
 
@@ -52,10 +52,15 @@ class EstimatorParams:
 
     attitude_kp: jax.Array  # 1/s, proportional gain of the gravity-direction correction
     attitude_ki: jax.Array  # 1/s^2, integral gain (gyro-bias estimate)
-    accel_gate: jax.Array  # -, the accelerometer corrects attitude only while ||f| - g| < gate * g
-    position_bandwidth: jax.Array  # rad/s, natural frequency of the position loop (damping ratio 1)
+    accel_gate: jax.Array  # -, the accelerometer corrects attitude only while ||f - a| - g| < gate * g
+    accel_fix_gap: jax.Array  # s, two GPS fixes at most this far apart give the acceleration a
+    position_bandwidth: jax.Array  # rad/s, natural frequency of the z loop on depth (damping ratio 1)
     velocity_gain: jax.Array  # 1/s, pull of the velocity estimate towards the GPS velocity
     dead_reckoning_tau: jax.Array  # s, horizontal velocity decays with this time constant without GPS
+    gps_bandwidth: jax.Array  # rad/s, natural frequency of the loops on the GPS position (damping ratio 1)
+    depth_wet_depth: jax.Array  # m, a depth reading above this is taken as the depth port under water
+    baro_bandwidth: jax.Array  # rad/s, natural frequency of the z loop on the barometer (damping ratio 1)
+    baro_wet_altitude: jax.Array  # m, a pressure altitude below -this is taken as the port under water
 
 
 @pytree
@@ -86,12 +91,20 @@ class SensorParams:
     pitot_drain_time: jax.Array  # s, above water this long before the tube reads again
     pitot_axis_b: jax.Array  # (3,) -, unit axis: airspeed = axis . (v - wind) at the probe
     pitot_position_b: jax.Array  # (3,) m, probe relative to the CG, body axes
+    baro_pressure_noise: jax.Array  # Pa, per-sample std
+    baro_resolution: jax.Array  # Pa, output step (0: not quantised)
+    baro_bias_std: jax.Array  # Pa, offset left after zeroing on the water (drawn by sensor_init)
+    baro_bias_walk: jax.Array  # Pa/sqrt(s), offset random walk: Var[b(t) - b(0)] = walk^2 t
+    baro_rate: jax.Array  # Hz
+    baro_dynamic_coefficient: jax.Array  # -, static-port error: reads p + c q, q = rho_air |u|^2 / 2 at the port
+    baro_position_b: jax.Array  # (3,) m, static port relative to the CG, body axes
     estimator: EstimatorParams
 
     @property
     def rates(self):
-        """(5,) Hz, in the order of :data:`SENSORS`."""
-        return jnp.stack([self.gyro_rate, self.accel_rate, self.depth_rate, self.gps_rate, self.pitot_rate])
+        """(6,) Hz, in the order of :data:`SENSORS`."""
+        return jnp.stack([self.gyro_rate, self.accel_rate, self.depth_rate, self.gps_rate, self.pitot_rate,
+                          self.baro_rate])
 
 
 @pytree
@@ -104,8 +117,10 @@ class Measurements:
     gps_position_e: jax.Array  # (3,) m, antenna position, inertial (last fix)
     gps_velocity_e: jax.Array  # (3,) m/s, antenna velocity, inertial (last fix)
     gps_valid: jax.Array  # bool, antenna above water for at least the reacquisition time
+    gps_time: jax.Array  # s, time of the last fix (-inf before the first)
     airspeed: jax.Array  # m/s, signed, along the pitot axis (last valid sample)
     airspeed_valid: jax.Array  # bool, probe above water for at least the drain time
+    baro_altitude: jax.Array  # m, pressure altitude of the port above the mean surface (under water: hydrostatic, << 0)
 
 
 @pytree
@@ -117,7 +132,8 @@ class SensorState:
     accel_bias: jax.Array  # (3,) m/s^2
     depth_bias: jax.Array  # m
     pitot_bias: jax.Array  # Pa
-    last_sample: jax.Array  # (5,) int32, index k of the last sample taken (time k / rate; -1: none yet), SENSORS order
+    baro_bias: jax.Array  # Pa
+    last_sample: jax.Array  # (6,) int32, index k of the last sample taken (time k / rate; -1: none yet), SENSORS order
     dry_since: jax.Array  # (2,) s, when the GPS antenna and the pitot last came out of the water
     wet: jax.Array  # (2,) bool, GPS antenna and pitot under water at the last call
     meas: Measurements
@@ -131,6 +147,10 @@ class EstimatorState:
     gyro_bias: jax.Array  # (3,) rad/s, gyro-bias estimate
     position_e: jax.Array  # (3,) m, CG
     velocity_e: jax.Array  # (3,) m/s, CG, inertial axes
+    gps_time: jax.Array  # s, time of the last GPS fix used (-inf: none)
+    gps_velocity_e: jax.Array  # (3,) m/s, CG velocity of that fix
+    accel_e: jax.Array  # (3,) m/s^2, inertial CG acceleration between the last two consecutive fixes
+    accel_valid: jax.Array  # bool, accel_e is from two consecutive fixes and the GPS is still valid
 
 
 # --------------------------------------------------------------------------- the sensors
@@ -148,12 +168,13 @@ def sensor_init(params: SensorParams, key) -> SensorState:
     key, k_bias = jax.random.split(jnp.asarray(key, jnp.uint32))
     z = jax.random.normal(k_bias, (8,), dtype)
     zero3 = jnp.zeros(3, dtype)
-    meas = Measurements(zero3, zero3, jnp.zeros((), dtype), zero3, zero3, jnp.asarray(False), jnp.zeros((), dtype),
-                        jnp.asarray(False))
+    z_baro = jax.random.normal(jax.random.fold_in(k_bias, 1), (), dtype)  # its own stream: the others unchanged
+    meas = Measurements(zero3, zero3, jnp.zeros((), dtype), zero3, zero3, jnp.asarray(False),
+                        jnp.asarray(-jnp.inf, dtype), jnp.zeros((), dtype), jnp.asarray(False), jnp.zeros((), dtype))
     return SensorState(
         key=key, gyro_bias=params.gyro_bias_std * z[0:3], accel_bias=params.accel_bias_std * z[3:6],
         depth_bias=params.depth_bias_std * z[6], pitot_bias=params.pitot_pressure_bias_std * z[7],
-        last_sample=jnp.full(5, -1, jnp.int32), dry_since=jnp.full(2, -jnp.inf, dtype),
+        baro_bias=params.baro_bias_std * z_baro, last_sample=jnp.full(len(SENSORS), -1, jnp.int32), dry_since=jnp.full(2, -jnp.inf, dtype),
         wet=jnp.zeros(2, bool), meas=meas)
 
 
@@ -187,6 +208,7 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
     f_true = specific_force(state, accel, env) if isinstance(accel, State) else accel
     key, k_noise = jax.random.split(ss.key)
     w = jax.random.normal(k_noise, (20,), dtype)
+    w_baro = jax.random.normal(jax.random.fold_in(k_noise, 1), (2,), dtype)  # own stream: the others unchanged
     rates = params.rates
     index = _sample_index(t, rates)
     take = index > ss.last_sample
@@ -203,7 +225,8 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
     acc = f_true + accel_bias + params.accel_noise_density * jnp.sqrt(params.accel_rate) * w[9:12]
 
     # sensor points in the inertial frame and the local surface above them
-    points_b = jnp.stack([params.depth_position_b, params.gps_antenna_b, params.pitot_position_b])
+    points_b = jnp.stack([params.depth_position_b, params.gps_antenna_b, params.pitot_position_b,
+                          params.baro_position_b])
     points_e = p + matvec(R[None], points_b)
     eta = surface_elevation(env, points_e[:, 0], points_e[:, 1], t)
     below = eta - points_e[:, 2]  # m under the surface (negative above)
@@ -213,7 +236,7 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
     depth = depth_true + ss.depth_bias + params.depth_noise * w[12]
 
     # GPS and pitot: usable after being dry for the reacquisition / drain time
-    wet = below[1:] > 0
+    wet = below[1:3] > 0
     dry_since = jnp.where(ss.wet & ~wet, t, ss.dry_since)
     ready = ~wet & (t - dry_since >= jnp.stack([params.gps_reacquisition, params.pitot_drain_time]))
     v_ant_e = matvec(R, v_b + cross(om, params.gps_antenna_b))
@@ -228,13 +251,30 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
     airspeed = jnp.sign(q) * jnp.sqrt(2 * jnp.abs(q) / env.rho_air)
     pitot_new = take[4] & ready[1]
 
+    # barometer: static pressure at the port relative to the zero (mean surface, still atmosphere), as a
+    # pressure altitude -dp / (rho_air g). In air dp = -rho_air g z; under the local surface eta the
+    # water column is added to the air pressure there: dp = -rho_air g eta + rho_water g (eta - z).
+    # An optional static-port error c q at the port's airspeed; the offset walks over the elapsed time.
+    g = env.gravity
+    z_b, eta_b = points_e[3, 2], eta[3]
+    dp = jnp.where(below[3] > 0, -env.rho_air * g * eta_b + env.rho_water * g * below[3], -env.rho_air * g * z_b)
+    u_baro = v_b + cross(om, params.baro_position_b) - matTvec(R, env.wind_e)
+    dp = dp + jnp.where(below[3] > 0, 0.0, params.baro_dynamic_coefficient * 0.5 * env.rho_air * jnp.sum(u_baro * u_baro))
+    baro_bias = jnp.where(take[5], ss.baro_bias + params.baro_bias_walk * jnp.sqrt(elapsed[5]) * w_baro[0], ss.baro_bias)
+    dp = dp + baro_bias + params.baro_pressure_noise * w_baro[1]
+    res = params.baro_resolution
+    dp = jnp.where(res > 0, jnp.round(dp / jnp.where(res > 0, res, 1.0)) * res, dp)
+    baro = -dp / (env.rho_air * g)
+
     meas = Measurements(
         gyro_b=jnp.where(take[0], gyro, m.gyro_b), accel_b=jnp.where(take[1], acc, m.accel_b),
         depth=jnp.where(take[2], depth, m.depth),
         gps_position_e=jnp.where(fix, gps_p, m.gps_position_e), gps_velocity_e=jnp.where(fix, gps_v, m.gps_velocity_e),
-        gps_valid=ready[0], airspeed=jnp.where(pitot_new, airspeed, m.airspeed), airspeed_valid=ready[1])
+        gps_valid=ready[0], gps_time=jnp.where(fix, index[3].astype(dtype) / params.gps_rate, m.gps_time),
+        airspeed=jnp.where(pitot_new, airspeed, m.airspeed), airspeed_valid=ready[1],
+        baro_altitude=jnp.where(take[5], baro, m.baro_altitude))
     new = SensorState(key=key, gyro_bias=gyro_bias, accel_bias=accel_bias, depth_bias=ss.depth_bias,
-                      pitot_bias=ss.pitot_bias, last_sample=jnp.where(take, index, ss.last_sample),
+                      pitot_bias=ss.pitot_bias, baro_bias=baro_bias, last_sample=jnp.where(take, index, ss.last_sample),
                       dry_since=dry_since, wet=wet, meas=meas)
     return new, meas
 
@@ -243,7 +283,9 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
 def estimator_init(state: State) -> EstimatorState:
     """Estimate started at a known state (aligned at launch); the gyro-bias estimate at zero."""
     R = R_from_quat(state.quat_be)
-    return EstimatorState(state.quat_be, jnp.zeros_like(state.omega_b), state.position_e, matvec(R, state.velocity_b))
+    zero3 = jnp.zeros_like(state.omega_b)
+    return EstimatorState(state.quat_be, zero3, state.position_e, matvec(R, state.velocity_b),
+                          jnp.asarray(-jnp.inf, zero3.dtype), zero3, zero3, jnp.asarray(False))
 
 
 def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements, env: Environment, dt,
@@ -259,8 +301,11 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     Position and velocity (inertial): strapdown prediction with a = R f + (0, 0, -g), corrected
     towards the position measurements with gains 2 w, w^2 (a critically damped loop of
     ``position_bandwidth`` w) and towards the GPS velocity with ``velocity_gain``. Measurements:
-    z from depth while the port is wet (assuming the mean surface at 0), else from the GPS;
-    x, y from the GPS. Without a fix the horizontal velocity decays with ``dead_reckoning_tau``.
+    z from depth while it reads more than ``depth_wet_depth`` (its port under water; the mean
+    surface taken at 0); else from the barometer
+    while its reading is above ``-baro_wet_altitude`` (its port dry; loop bandwidth
+    ``baro_bandwidth``); else from the GPS. x, y from the GPS. Without a fix the horizontal
+    velocity decays with ``dead_reckoning_tau``.
 
     ``actuators`` supplies the rotor speeds, wing angles and rates and Wagner states of the
     returned State, taken as measured exactly (ESC and servo feedback).
@@ -268,11 +313,25 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     ep = params.estimator
     g = env.gravity
     R = R_from_quat(est.quat_be)
-    f = meas.accel_b
+
+    # the CG acceleration from two consecutive GPS velocity fixes (lever arm removed)
+    new_fix = meas.gps_valid & (meas.gps_time != est.gps_time)
+    v_fix = meas.gps_velocity_e - matvec(R, cross(meas.gyro_b - est.gyro_bias, params.gps_antenna_b))
+    interval = meas.gps_time - est.gps_time
+    consecutive = interval <= ep.accel_fix_gap
+    a_fix = (v_fix - est.gps_velocity_e) / jnp.where(consecutive, interval, 1.0)
+    accel_e = jnp.where(new_fix & consecutive, a_fix, est.accel_e)
+    accel_valid = jnp.where(new_fix, consecutive, est.accel_valid) & meas.gps_valid
+    gps_time = jnp.where(new_fix, meas.gps_time, est.gps_time)
+    gps_velocity = jnp.where(new_fix, v_fix, est.gps_velocity_e)
+
+    # gravity reference: the specific force less the GPS acceleration (in body axes) where known
+    f = meas.accel_b - jnp.where(accel_valid, matTvec(R, accel_e), 0.0)
     f_norm = jnp.sqrt(jnp.sum(f * f))
     up_est = R[2]  # R^T e_z
     trust = jnp.abs(f_norm - g) < ep.accel_gate * g
     e = jnp.where(trust, cross(f / jnp.where(f_norm > 0, f_norm, 1.0), up_est), 0.0)
+    f = meas.accel_b
     bias = est.gyro_bias - ep.attitude_ki * e * dt
     omega = meas.gyro_b - bias
     q = quat_normalize(est.quat_be + dt * quat_derivative(est.quat_be, omega + ep.attitude_kp * e))
@@ -281,14 +340,17 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     a_e = matvec(R, f) + jnp.stack([jnp.zeros_like(g), jnp.zeros_like(g), -g])
     vel = est.velocity_e + a_e * dt
     pos = est.position_e + vel * dt
-    wet = meas.depth > 0
+    wet = meas.depth > ep.depth_wet_depth
     z_depth = -meas.depth - matvec(R, params.depth_position_b)[2]
+    baro_dry = meas.baro_altitude > -ep.baro_wet_altitude
+    z_baro = meas.baro_altitude - matvec(R, params.baro_position_b)[2]
     gps_cg = meas.gps_position_e - matvec(R, params.gps_antenna_b)
-    z_meas = jnp.where(wet, z_depth, gps_cg[2])
+    z_meas = jnp.where(wet, z_depth, jnp.where(baro_dry, z_baro, gps_cg[2]))
     y = jnp.stack([gps_cg[0], gps_cg[1], z_meas])
-    mask = jnp.stack([meas.gps_valid, meas.gps_valid, wet | meas.gps_valid])
+    mask = jnp.stack([meas.gps_valid, meas.gps_valid, wet | baro_dry | meas.gps_valid])
     err = jnp.where(mask, y - pos, 0.0)
-    wn = ep.position_bandwidth
+    w_z = jnp.where(wet, ep.position_bandwidth, jnp.where(baro_dry, ep.baro_bandwidth, ep.gps_bandwidth))
+    wn = jnp.stack([ep.gps_bandwidth, ep.gps_bandwidth, w_z])
     pos = pos + 2 * wn * dt * err
     vel = vel + wn * wn * dt * err
     gps_vel_cg = meas.gps_velocity_e - matvec(R, cross(omega, params.gps_antenna_b))
@@ -296,7 +358,7 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     leak = jnp.stack([dt / ep.dead_reckoning_tau, dt / ep.dead_reckoning_tau, jnp.zeros_like(dt)])
     vel = jnp.where(meas.gps_valid, vel, vel * (1 - leak))
 
-    new = EstimatorState(q, bias, pos, vel)
+    new = EstimatorState(q, bias, pos, vel, gps_time, gps_velocity, accel_e, accel_valid)
     estimate = replace(actuators, position_e=pos, quat_be=q, velocity_b=matTvec(R, vel), omega_b=omega)
     return new, estimate
 
@@ -403,6 +465,8 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
         for key, field, unit, kind in spec:
             if kind == "positive":
                 v = sec.param(key, unit, minimum=0.0, exclusive_min=True)
+            elif kind == "real":
+                v = sec.param(key, unit)
             elif kind == "position":
                 v = sec.param(key, unit, (3,)) - cg
             elif kind == "axis":
@@ -431,6 +495,13 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
                     ("velocity_noise", "gps_velocity_noise", "m/s", noise), ("rate", "gps_rate", "Hz", "positive"),
                     ("reacquisition_time", "gps_reacquisition", "s", noise),
                     ("antenna_position", "gps_antenna_b", "m", "position")])
+    section("barometer", [("pressure_noise", "baro_pressure_noise", "Pa", noise),
+                          ("resolution", "baro_resolution", "Pa", noise),
+                          ("bias", "baro_bias_std", "Pa", noise),
+                          ("bias_random_walk", "baro_bias_walk", "Pa/sqrt(s)", noise),
+                          ("rate", "baro_rate", "Hz", "positive"),
+                          ("dynamic_pressure_coefficient", "baro_dynamic_coefficient", "-", "real"),
+                          ("position", "baro_position_b", "m", "position")])
     section("airspeed", [("pressure_noise", "pitot_pressure_noise", "Pa", noise),
                          ("pressure_bias", "pitot_pressure_bias_std", "Pa", noise),
                          ("rate", "pitot_rate", "Hz", "positive"), ("drain_time", "pitot_drain_time", "s", noise),
@@ -439,9 +510,14 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
     out.clear()
     section("estimator", [("attitude_kp", "attitude_kp", "1/s", noise), ("attitude_ki", "attitude_ki", "1/s^2", noise),
                           ("accel_gate", "accel_gate", "-", "positive"),
+                          ("accel_fix_gap", "accel_fix_gap", "s", "positive"),
                           ("position_bandwidth", "position_bandwidth", "rad/s", noise),
                           ("velocity_gain", "velocity_gain", "1/s", noise),
-                          ("dead_reckoning_tau", "dead_reckoning_tau", "s", "positive")])
+                          ("dead_reckoning_tau", "dead_reckoning_tau", "s", "positive"),
+                          ("gps_bandwidth", "gps_bandwidth", "rad/s", noise),
+                          ("depth_wet_depth", "depth_wet_depth", "m", noise),
+                          ("baro_bandwidth", "baro_bandwidth", "rad/s", noise),
+                          ("baro_wet_altitude", "baro_wet_altitude", "m", "positive")])
     top.done()
     a = lambda x: jnp.asarray(x, dtype)
     est = EstimatorParams(**{k: a(v) for k, v in out.items()})
@@ -449,11 +525,12 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
 
 
 def noise_free(params: SensorParams) -> SensorParams:
-    """The same sensors without noise or bias (rates, placement, delays and gains kept)."""
+    """The same sensors without noise or bias (rates, placement, delays, resolution and gains kept)."""
     zero = lambda x: jnp.zeros_like(x)
     fields = ("gyro_noise_density", "gyro_bias_std", "gyro_bias_walk", "accel_noise_density", "accel_bias_std",
               "accel_bias_walk", "depth_noise", "depth_bias_std", "gps_horizontal_noise", "gps_vertical_noise",
-              "gps_velocity_noise", "pitot_pressure_noise", "pitot_pressure_bias_std")
+              "gps_velocity_noise", "pitot_pressure_noise", "pitot_pressure_bias_std", "baro_pressure_noise",
+              "baro_bias_std", "baro_bias_walk")
     return replace(params, **{k: zero(getattr(params, k)) for k in fields})
 
 
