@@ -437,9 +437,10 @@ def test_sensor_file_values_and_errors():
 def test_water_exit_on_the_sensed_state_completes_into_hover():
     # the belly-sitter exit with the controller on the estimate (sensor seed 0): it reaches vertical
     # flight (nose within 15 deg of vertical, rates below 0.5 rad/s for 1 s) and holds a height near
-    # that of the run on the true state. Measured: vertical from 5.3 s (true state: 2.8 s), final
-    # height 1.98 m (true state 1.96 m). Bounds: vertical within the 8 s run; the height within 0.5 m,
-    # about three times the barometer's offset (1.2 Pa, 0.1 m) plus its walk over 8 s (0.12 m)
+    # that of the run on the true state. Measured: vertical from 5.29 s (true state: 2.79 s), final
+    # height 2.00 m (true state 1.96 m); seeds 1-3 also reach it (3.9-5.9 s). Bounds: vertical within
+    # the 8 s run; the height within 0.5 m, about three times the barometer's offset (1.2 Pa, 0.1 m)
+    # plus its walk over 8 s (0.12 m)
     from zspuffin.runner import run_scenario
 
     true = run_scenario("water-exit").metrics

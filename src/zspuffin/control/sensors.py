@@ -300,7 +300,8 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
 
     Position and velocity (inertial): strapdown prediction with a = R f + (0, 0, -g), corrected
     towards the position measurements with gains 2 w, w^2 (a critically damped loop of
-    ``position_bandwidth`` w) and towards the GPS velocity with ``velocity_gain``. Measurements:
+    ``position_bandwidth`` w) and, at each new fix, towards the GPS velocity by the share
+    ``1 - exp(-velocity_gain / gps_rate)``. Measurements:
     z from depth while it reads more than ``depth_wet_depth`` (its port under water; the mean
     surface taken at 0); else from the barometer
     while its reading is above ``-baro_wet_altitude`` (its port dry; loop bandwidth
@@ -353,8 +354,10 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     wn = jnp.stack([ep.gps_bandwidth, ep.gps_bandwidth, w_z])
     pos = pos + 2 * wn * dt * err
     vel = vel + wn * wn * dt * err
-    gps_vel_cg = meas.gps_velocity_e - matvec(R, cross(omega, params.gps_antenna_b))
-    vel = jnp.where(meas.gps_valid, vel + ep.velocity_gain * dt * (gps_vel_cg - vel), vel)
+    # the GPS velocity corrects at its fixes only (a held fix is up to a period old): per fix the share
+    # 1 - exp(-velocity_gain / gps_rate), the same time constant as a continuous pull
+    k_fix = 1 - jnp.exp(-ep.velocity_gain / params.gps_rate)
+    vel = jnp.where(new_fix, vel + k_fix * (v_fix - vel), vel)
     leak = jnp.stack([dt / ep.dead_reckoning_tau, dt / ep.dead_reckoning_tau, jnp.zeros_like(dt)])
     vel = jnp.where(meas.gps_valid, vel, vel * (1 - leak))
 
