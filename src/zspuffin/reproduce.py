@@ -375,6 +375,10 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
                     (t, g) for t, g in CPG_TRANSITIONS[1:] if t <= float(res.time[-1])))
             if name in FLAPPING:
                 figure_data[name] = _attitude_series(res)
+            if name == "blueprint" and res.ctrl_states is not None:
+                figure_data[name] = (np.asarray(res.time), np.asarray(res.states.position_e),
+                                     np.linalg.norm(np.asarray(res.states.velocity_b), axis=-1),
+                                     np.asarray(res.ctrl_states.mode))
             pending[name] = writer.submit(_timed, write_outputs, res, out / name)
             del res
         except (ConfigError, VehicleFileError) as e:
@@ -456,7 +460,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     bar.set_description_str("figures")
     t0 = time.perf_counter()
     results["run"]["figures"] = _figures(out / "figures", cpg_series, swim_series, FLAPPING_STEADY_FROM_S,
-                                         problems, say)
+                                         problems, say, figure_data.get("blueprint"))
     results["run"]["timing"]["figures_s"] = time.perf_counter() - t0
     bar.update(1)
 
@@ -479,9 +483,11 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     return results
 
 
-def _figures(fig_dir: Path, cpg_series, swim_series, steady_from_s, problems, say) -> dict:
-    """The paper-style figures; returns {key: path relative to the output folder}."""
-    from .report.plots import plot_cpg_outputs, plot_swimming_attitude
+def _figures(fig_dir: Path, cpg_series, swim_series, steady_from_s, problems, say, mission=None) -> dict:
+    """The paper-style figures (and the blueprint mission's); returns {key: path relative to the
+    output folder}."""
+    from .control.supervisor import MODES
+    from .report.plots import plot_cpg_outputs, plot_mission, plot_swimming_attitude
 
     made = {}
     jobs = []
@@ -496,6 +502,9 @@ def _figures(fig_dir: Path, cpg_series, swim_series, steady_from_s, problems, sa
         runs = {f"{n} ({labels.get(n, '')})": s for n, s in swim_series.items()}
         jobs.append(("fig9_swimming_attitude", lambda p: plot_swimming_attitude(
             runs, p, steady_from_s, "Flapping swimming tests: pitch, roll and yaw rate (cf. paper Fig. 9)")))
+    if mission is not None:
+        jobs.append(("fig1_blueprint_mission", lambda p: plot_mission(
+            *mission, MODES, p, "Blueprint mission (cf. paper Fig. 1): height, distance, speed; supervisor modes shaded")))
     if jobs:
         fig_dir.mkdir(parents=True, exist_ok=True)
     for key, draw in jobs:

@@ -121,3 +121,38 @@ def plot_swimming_attitude(runs: dict, path: Path, steady_from_s: float | None =
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
+
+
+def plot_mission(time, position, speed, mode_index, mode_names, path: Path,
+                 title: str = "Mission") -> Path:
+    """The blueprint mission: height and distance flown (top), speed (bottom), each supervisor
+    mode shaded and named where it begins."""
+    plt = _figure()
+    t = np.asarray(time)
+    pos = np.asarray(position)
+    modes = np.asarray(mode_index).astype(int)
+    fig, (ax_z, ax_v) = plt.subplots(2, 1, figsize=(9.0, 5.6), sharex=True)
+    ax_x = ax_z.twinx()
+    ax_z.plot(t, pos[:, 2], color="tab:blue", lw=1.4, label="height z (m)")
+    ax_x.plot(t, pos[:, 0], color="tab:gray", lw=1.0, ls="--", label="distance x (m)")
+    ax_v.plot(t, np.asarray(speed), color="tab:red", lw=1.2)
+    starts = np.concatenate([[0], np.nonzero(np.diff(modes))[0] + 1])
+    ends = np.concatenate([starts[1:], [len(t) - 1]])
+    colors = plt.get_cmap("tab10")
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        for ax in (ax_z, ax_v):
+            ax.axvspan(t[a], t[b], color=colors(modes[a] % 10), alpha=0.12, lw=0)
+        ax_z.text(t[a], 1.0, f" {mode_names[modes[a]]}", transform=ax_z.get_xaxis_transform(), rotation=90,
+                  va="top", ha="left", fontsize=7)
+    ax_z.axhline(0.0, color="tab:cyan", lw=0.8)  # the water surface
+    ax_z.set_ylabel("height z (m)", color="tab:blue")
+    ax_x.set_ylabel("distance x (m)", color="tab:gray")
+    ax_v.set_ylabel("speed (m/s)")
+    ax_v.set_xlabel("time (s)")
+    ax_z.set_title(title, fontsize=10)
+    for ax in (ax_z, ax_v):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
