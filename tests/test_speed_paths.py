@@ -97,3 +97,14 @@ def test_passive_rollout_float32_stays_close_to_float64():
 def test_passive_rollout_rejects_other_models():
     with pytest.raises(ValueError, match="potential"):
         passive_rollout(load_vehicle(), CALM, _batch(STATES[:2]), zero_controls(), 0.1)
+
+
+def test_passive_rollout_chunks_give_the_same_answer():
+    states = STATES + [complete_state(P, s) for s in STATES[1:]]  # 7 -> pad to 8 below
+    states = states + [STATES[2]]
+    batch = _batch(states)
+    whole = passive_rollout(P, CALM, batch, CONTROLS, 0.2, chunk=0, record=True)
+    chunked = passive_rollout(P, CALM, batch, CONTROLS, 0.2, chunk=2, record=True)
+    _close(chunked.final_state, whole.final_state, 1e-12, 1e-13)
+    _close(chunked.states, whole.states, 1e-12, 1e-13)
+    np.testing.assert_array_equal(chunked.status, whole.status)

@@ -37,6 +37,8 @@ from .dynamics import (
 from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, rk4_step, steps_for
 from .types import Controls, Environment, State, VehicleParams, complete_state, pytree
 
+CHUNK = 128  # vehicles per chunk of a device's share (see passive_rollout)
+
 
 def use_all_cores(n: int | None = None):
     """Give JAX one CPU device per core (call before the first JAX computation).
@@ -334,6 +336,19 @@ def _healthy(x, env):
     return finite, inside
 
 
+def _run_chunks(p, env, controls, x0, extra0, t0, chunk, **kw):
+    """_run over consecutive chunks of the (local) batch, one after the other (lax.map)."""
+    b = x0[0].shape[-1]
+    if chunk <= 0 or chunk >= b or b % chunk:
+        return _run(p, env, controls, x0, extra0, t0, **kw)
+    n = b // chunk
+    split = lambda a: jnp.moveaxis(a.reshape(a.shape[:-1] + (n, chunk)), -2, 0)  # (..., B) -> (n, ..., chunk)
+    x, status, t_fail, xs = jax.lax.map(lambda a: _run(p, env, controls, a[0], a[1], t0, **kw),
+                                        (tuple(map(split, x0)), tuple(map(split, extra0))))
+    join = lambda a: jnp.moveaxis(a, 0, -2).reshape(a.shape[1:-1] + (b,))  # (n, ..., chunk) -> (..., B)
+    return tuple(map(join, x)), join(status), join(t_fail), (None if xs is None else tuple(map(join, xs)))
+
+
 @pytree
 class BatchResult:
     """A batched passive rollout: final states and health per vehicle (batch on the leading axis)."""
@@ -371,10 +386,10 @@ def _run(p, env, controls, x0, extra0, t0, n_ctrl, sub, sim_dt, ctrl_dt, record,
     return x, status, t_fail, xs
 
 
-@partial(jax.jit, static_argnames=("duration", "sim_dt", "ctrl_dt", "record", "unroll", "devices"))
+@partial(jax.jit, static_argnames=("duration", "sim_dt", "ctrl_dt", "record", "unroll", "devices", "chunk"))
 def passive_rollout(params: VehicleParams, env: Environment, states: State, controls: Controls, duration: float,
                     sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, record: bool = False, unroll: int = 1,
-                    devices: int | None = None) -> BatchResult:
+                    devices: int | None = None, chunk: int = CHUNK) -> BatchResult:
     """Simulate a batch of passive vehicles for ``duration`` s (controls held, shared by all).
 
     ``states`` stacks the initial states on a leading batch axis (as for ``jax.vmap(rollout)``);
@@ -382,7 +397,10 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
     ``rollout(params, env, state, Hold(), controls, duration, sim_dt, ctrl_dt, t0)`` (final
     state, status, fail time; with ``record`` the states at each control step) to round-off.
     The batch is split over ``devices`` CPU devices (default: all that JAX has, when they divide
-    the batch). float32 runs: cast params, env, states and controls with ``sim.to_dtype``.
+    the batch), and each device's share runs in chunks of ``chunk`` vehicles one after the other
+    (the whole rollout per chunk, so that a chunk's working set stays in the core's cache; a
+    share that ``chunk`` does not divide runs whole). float32 runs: cast params, env, states and
+    controls with ``sim.to_dtype``.
     """
     _check(params)
     n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
@@ -392,7 +410,8 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
     t0 = jnp.asarray(t0, dtype)
     # SoA: components first, batch last
     x0 = tuple(a.T for a in (states.position_e, states.quat_be, states.velocity_b, states.omega_b, states.rotor_speed))
-    run = partial(_run, n_ctrl=n_ctrl, sub=sub, sim_dt=sim_dt, ctrl_dt=ctrl_dt, record=record, unroll=unroll)
+    run = partial(_run_chunks, chunk=chunk, n_ctrl=n_ctrl, sub=sub, sim_dt=sim_dt, ctrl_dt=ctrl_dt, record=record,
+                  unroll=unroll)
     cpus = jax.devices("cpu")
     n_dev = len(cpus) if devices is None else devices
     n_dev = max(1, min(n_dev, len(cpus)))

@@ -32,22 +32,33 @@ from .types import (
 
 # XLA:CPU runs a while loop whose body touches less than this many bytes as one compiled
 # function (its "small while loop hoisting"); above it, every fused kernel of the body is a
-# separate thunk with its own dispatch cost (~0.1 us), which dominates a single vehicle's
-# RK4 step. The default threshold (1 KiB) leaves the physics loop out; 1 MiB takes in a single
-# vehicle's loop (~0.2 MB) and leaves large batches to the thunk runtime. See docs/speed.md.
-XLA_CPU_BACKEND_OPTIONS = "xla_cpu_small_while_loop_byte_threshold=1048576"
+# separate thunk with its own dispatch cost (~0.1-1 us), which dominates a single vehicle's RK4
+# step and the chunks of zspuffin.batch. The default threshold (1 KiB) leaves the physics loops
+# out; 8 MiB takes in a single vehicle's loop (~0.2 MB) and a batch chunk of a few hundred
+# vehicles, and leaves large batches to the thunk runtime. See docs/speed.md.
+XLA_CPU_BACKEND_OPTIONS = "xla_cpu_small_while_loop_byte_threshold=8388608"
+# XLA:CPU (JAX 0.10) hands some dot and reduce fusions to its YNNPACK library; those are calls
+# the single-function path cannot contain, so they keep a loop out of it. An empty fusion-type
+# list turns them off (checked on JAX 0.10 only: XLA rejects flags it does not know).
+XLA_CPU_FLAGS_JAX_0_10 = "--xla_cpu_experimental_ynn_fusion_type="
 
 
 def _tune_xla_cpu():
-    """Add XLA_CPU_BACKEND_OPTIONS to XLA_FLAGS unless the user set backend options already.
+    """Add XLA_CPU_BACKEND_OPTIONS (and the YNN setting on JAX 0.10) to XLA_FLAGS unless set there.
 
-    XLA reads XLA_FLAGS when JAX starts its CPU backend (the first computation), so this
-    takes effect when zspuffin is imported before anything has run; ZSPUFFIN_XLA_TUNING=0 turns it off.
+    XLA reads XLA_FLAGS when JAX starts its CPU backend (the first computation), so this takes
+    effect when zspuffin is imported before anything has run; ZSPUFFIN_XLA_TUNING=0 turns it off.
     """
-    flags = os.environ.get("XLA_FLAGS", "")
-    if os.environ.get("ZSPUFFIN_XLA_TUNING", "1") == "0" or "xla_backend_extra_options" in flags:
+    if os.environ.get("ZSPUFFIN_XLA_TUNING", "1") == "0":
         return
-    os.environ["XLA_FLAGS"] = (flags + " --xla_backend_extra_options=" + XLA_CPU_BACKEND_OPTIONS).strip()
+    flags = os.environ.get("XLA_FLAGS", "")
+    extra = []
+    if "xla_backend_extra_options" not in flags:
+        extra.append("--xla_backend_extra_options=" + XLA_CPU_BACKEND_OPTIONS)
+    if "xla_cpu_experimental_ynn_fusion_type" not in flags and jax.__version__.startswith("0.10."):
+        extra.append(XLA_CPU_FLAGS_JAX_0_10)
+    if extra:
+        os.environ["XLA_FLAGS"] = " ".join([flags] + extra).strip()
 
 
 _tune_xla_cpu()
