@@ -203,6 +203,11 @@ def _replace_value(lines, section, key, value, note):
 def _append_to_section(lines, section, new):
     start, end = _section_span(lines, section)
     keep = [ln for ln in lines[start + 1:end] if not ln.startswith("record_")]
-    while keep and not keep[-1].strip():
-        keep.pop()
-    return lines[:start + 1] + keep + new + [""] + lines[end:]
+    tail = []  # blank and comment lines at the end belong to the next section's heading
+    while keep and (not keep[-1].strip() or keep[-1].lstrip().startswith("#")):
+        tail.insert(0, keep.pop())
+    while tail and not tail[0].strip():
+        tail.pop(0)
+    while tail and not tail[-1].strip():
+        tail.pop()
+    return lines[:start + 1] + keep + new + [""] + tail + lines[end:]
