@@ -82,7 +82,7 @@ def test_state_source_switch_runs_the_controller_on_the_sensed_estimate():
     assert r.status == 0 and r.settings["state_source"] == "sensed"
     est = np.asarray(r.ctrl_states.estimate.position_e)
     true = np.asarray(r.states.position_e)
-    # an estimate, not the truth: off by the GPS's metres (4 m vertical sigma; there is no barometer)
+    # an estimate, not the truth (sensor noise and offsets), and a sane one
     assert est.shape == true.shape and np.all(np.isfinite(est)) and 0 < np.abs(est - true).max() < 15.0
     with pytest.raises(ConfigError, match="sim.sensor_seed: only used with sim.state=sensed"):
         run_scenario("drop", duration=0.3, overrides=["sim.sensor_seed=3"])
