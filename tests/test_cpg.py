@@ -331,3 +331,17 @@ def test_unknown_gait_and_bad_schedules_are_clear_errors(tmp_path):
         make_schedule(CFG, [(0.0, "forward"), (0.0, "roll")])
     with pytest.raises(ControllerFileError, match="cannot be read"):
         load_cpg_config(tmp_path / "none.toml")
+
+
+def test_a_padded_schedule_commands_the_same_gaits():
+    from zspuffin.control.gaits import SCHEDULE_PAD_START_S, load_cpg_config, make_schedule
+
+    cfg = load_cpg_config()
+    switches = [(0.0, "forward"), (2.0, "yaw-w1")]
+    plain, padded = make_schedule(cfg, switches), make_schedule(cfg, switches, length=8)
+    assert padded.start_time_s.shape == (8,) and float(padded.start_time_s[2]) == SCHEDULE_PAD_START_S
+    for t in (0.0, 1.99, 2.0, 50.0, 1e6):
+        a, b = plain.gait_at(t, 0.005), padded.gait_at(t, 0.005)
+        assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    with pytest.raises(ValueError, match="cannot pad"):
+        make_schedule(cfg, switches, length=1)

@@ -76,7 +76,7 @@ NONE_MEANS = {
 
 # Scenarios that share one compiled rollout (same controller, input shapes and chunk length): run
 # one after the other on one worker, so that the first compiles and the others reuse it.
-SHARED_COMPILATION = (("drop", "release-submerged"), FLAPPING)
+SHARED_COMPILATION = (("drop", "release-submerged"), ("cpg-transitions",) + tuple(FLAPPING))
 # rough cost (s, a first run on the 2-core machine, compilation included), to start the costliest first
 EXPECTED_S = {"water-entry": 50.0, "cpg-transitions": 33.0, "drop": 32.0, "release-submerged": 3.0,
               "vectored-propulsion": 30.0, "flapping-test1": 23.0, "flapping-test2": 2.5, "flapping-yaw-x1": 2.5,

@@ -383,7 +383,8 @@ FLAPPING_TESTS = (  # (scenario, gait, description): the paper's flapping tests,
 def _flapping_scenario(name, gait, description):
     schedule = ((0.0, gait),)
     return Scenario(name, f"floating at the surface, the CPG flaps the wings: {description}", 20.0, _floating_state,
-                    _CPG_CONTROLLER, lambda p: cpg_inputs(CPG, schedule),
+                    _CPG_CONTROLLER, lambda p: cpg_inputs(CPG, schedule, length=len(CPG_TRANSITIONS)),  # shares
+                    # cpg-transitions' compilation
                     swim_metrics(FLAPPING_STEADY_FROM_S, yaw=gait.startswith("yaw")))
 
 

@@ -86,7 +86,11 @@ def spec_from_scenario(name: str) -> FirmwareSpec:
     f = lambda a: np.asarray(a, np.float64)
     stacked = inputs.schedule.gaits
     names, gaits, schedule = [], [], []
+    from .gaits import SCHEDULE_PAD_START_S
+
     for k, t in enumerate(f(inputs.schedule.start_time_s)):
+        if t >= SCHEDULE_PAD_START_S:  # padding (the same gait, never reached)
+            continue
         row = type(stacked)(**{fl: f(getattr(stacked, fl))[k] for fl in ("omega_rad_s", "amplitude_rad",
                                                                           "offset_rad", "bias_rad")})
         gname = next((n for n, g in config.gaits.items() if _same_gait(g, row)), f"gait-{k}")

@@ -170,13 +170,26 @@ class GaitSchedule:
         return jax.tree.map(lambda a: a[k], self.gaits)
 
 
-def make_schedule(config: CPGConfig, switches, dtype=jnp.float64) -> GaitSchedule:
-    """A schedule from ``[(start time s, gait name), ...]`` with increasing times."""
+SCHEDULE_PAD_START_S = 1.0e9  # s: padding entries start here (never reached by a run)
+
+
+def make_schedule(config: CPGConfig, switches, dtype=jnp.float64, length: int | None = None) -> GaitSchedule:
+    """A schedule from ``[(start time s, gait name), ...]`` with increasing times.
+
+    ``length`` pads it with its last gait at far-future times (from ``SCHEDULE_PAD_START_S``) to
+    that many entries: the commanded gaits are the same, and runs whose schedules have one length
+    share a compilation."""
     if not switches:
         raise ValueError("a gait schedule needs at least one (time, gait) pair")
     times = [float(t) for t, _ in switches]
     if any(b <= a for a, b in zip(times, times[1:])) or not all(math.isfinite(t) for t in times):
         raise ValueError(f"gait switch times must be finite and increasing, got {times}")
+    if length is not None:
+        if length < len(switches) or times[-1] >= SCHEDULE_PAD_START_S:
+            raise ValueError(f"cannot pad a schedule of {len(switches)} switches up to {times[-1]} s to {length}")
+        extra = length - len(switches)
+        times += [SCHEDULE_PAD_START_S + k for k in range(extra)]
+        switches = list(switches) + [switches[-1]] * extra
     gaits = [config.gait(name) for _, name in switches]
     stacked = jax.tree.map(lambda *xs: jnp.asarray(np.stack(xs), dtype), *gaits)
     return GaitSchedule(jnp.asarray(times, dtype), stacked)
@@ -191,9 +204,10 @@ class CPGInputs:
     neutral_rad: jax.Array  # (3,) rad
 
 
-def cpg_inputs(config: CPGConfig, switches, dtype=jnp.float64) -> CPGInputs:
-    """Controller inputs from a controller file and ``[(start time s, gait name), ...]``."""
-    schedule = make_schedule(config, switches, dtype)
+def cpg_inputs(config: CPGConfig, switches, dtype=jnp.float64, length: int | None = None) -> CPGInputs:
+    """Controller inputs from a controller file and ``[(start time s, gait name), ...]`` (padded
+    to ``length`` entries, see :func:`make_schedule`)."""
+    schedule = make_schedule(config, switches, dtype, length)
     return CPGInputs(config.params(switches[0][1], dtype), schedule, jnp.asarray(config.neutral_rad, dtype))
 
 
