@@ -12,8 +12,11 @@ The passive model is the shipped vehicle with the wings as added mass and flat-p
   setting (small while loops compiled as one kernel, see docs/speed.md) and, for comparison,
   without it (ZSPUFFIN_XLA_TUNING=0: one thunk per fused kernel, the old path);
 * vehicle-steps per second of a batch: ``zspuffin.batch.passive_rollout`` (batch on the
-  trailing axis, one CPU device per core) and the old path, jit(vmap(rollout)), in float64
-  and float32.
+  trailing axis, one CPU device per core) and jit(vmap(rollout)) with and without the XLA
+  setting (the old path: without), in float64 and float32.
+
+"Old path" lines run in a fresh process with ZSPUFFIN_XLA_TUNING=0; the code changes of the
+passive derivative (no gathers, scatters or small dots) are in both.
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ import argparse
 import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
 from zspuffin.batch import use_all_cores
 
-from common import (batch_rate, compile_times, header, passive_batch_rate, single_rate,  # isort: skip
-                    single_rate_subprocess)
+from common import (batch_rate, batch_rate_subprocess, compile_times, header,  # isort: skip
+                    passive_batch_rate, single_rate, single_rate_subprocess)
 
 PASSIVE = {"wing_aero.model": "potential", "servos.model": "ideal"}
 OLD = {"ZSPUFFIN_XLA_TUNING": "0"}
@@ -59,8 +62,10 @@ def main():
         v = passive_batch_rate(PASSIVE, args.batch, args.batch_seconds, args.repeats, d)
         rows.append(f"  batch of {args.batch}, {name}, passive_rollout {v:10,.0f} vehicle-steps/s (target >= 1,000,000)")
         if not args.no_old:
-            v0 = batch_rate(PASSIVE, args.batch, args.batch_seconds, min(args.repeats, 3), d)
-            rows.append(f"  ... old path jit(vmap(rollout))        {v0:10,.0f} vehicle-steps/s")
+            v1 = batch_rate(PASSIVE, args.batch, args.batch_seconds, min(args.repeats, 3), d)
+            rows.append(f"  ... jit(vmap(rollout)), XLA tuning on  {v1:10,.0f} vehicle-steps/s")
+            v0 = batch_rate_subprocess(PASSIVE, args.batch, args.batch_seconds, min(args.repeats, 3), name, OLD)
+            rows.append(f"  ... old path jit(vmap(rollout)), off  {v0:10,.0f} vehicle-steps/s")
     print(header("passive-model benchmark"))
     print("\n".join(rows))
 

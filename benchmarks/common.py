@@ -22,15 +22,30 @@ print(time.perf_counter() - t)
 
 SINGLE_SNIPPET = r"""
 import json, sys
-sys.path.insert(0, sys.argv[4])
+sys.path.insert(0, sys.argv[1])
 from common import single_rate
-print(single_rate(json.loads(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])))
+print(single_rate(json.loads(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])))
+"""
+
+BATCH_SNIPPET = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import jax.numpy as jnp
+from common import batch_rate
+print(batch_rate(json.loads(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), getattr(jnp, sys.argv[6])))
 """
 
 
 def _env(extra: dict | None) -> dict:
+    """The environment for a child process; with ZSPUFFIN_XLA_TUNING=0 also without the XLA flags
+    that importing zspuffin here added to XLA_FLAGS (the child inherits them otherwise)."""
     env = dict(os.environ)
     env.update(extra or {})
+    if env.get("ZSPUFFIN_XLA_TUNING") == "0":
+        from zspuffin.sim import XLA_CPU_BACKEND_OPTIONS, XLA_CPU_FLAGS_JAX_0_10
+        flags = env.get("XLA_FLAGS", "").split()
+        added = {"--xla_backend_extra_options=" + XLA_CPU_BACKEND_OPTIONS, XLA_CPU_FLAGS_JAX_0_10}
+        env["XLA_FLAGS"] = " ".join(f for f in flags if f not in added)
     return env
 
 
@@ -58,9 +73,19 @@ def best(fn, repeats: int) -> float:
 
 def single_rate_subprocess(overrides: dict, seconds: float, repeats: int, extra_env: dict | None = None) -> float:
     """``single_rate`` in a fresh process with ``extra_env`` (XLA reads its flags once per process)."""
+    return _subprocess(SINGLE_SNIPPET, [json.dumps(overrides), str(seconds), str(repeats)], extra_env)
+
+
+def batch_rate_subprocess(overrides: dict, batch: int, seconds: float, repeats: int, dtype: str,
+                          extra_env: dict | None = None) -> float:
+    """``batch_rate`` (jit of vmap of rollout) in a fresh process with ``extra_env``."""
+    return _subprocess(BATCH_SNIPPET, [json.dumps(overrides), str(batch), str(seconds), str(repeats), dtype], extra_env)
+
+
+def _subprocess(snippet: str, args: list, extra_env: dict | None) -> float:
     here = os.path.dirname(os.path.abspath(__file__))
-    r = subprocess.run([sys.executable, "-c", SINGLE_SNIPPET, json.dumps(overrides), str(seconds), str(repeats), here],
-                       capture_output=True, text=True, env=_env(extra_env), check=True)
+    r = subprocess.run([sys.executable, "-c", snippet, here] + args, capture_output=True, text=True,
+                       env=_env(extra_env), check=True)
     return float(r.stdout.strip().splitlines()[-1])
 
 
