@@ -168,15 +168,37 @@ def sum_ordered(terms):
 
 
 def _solve(M, b):
-    """Solve M x = b for SPD M (6, 6, ...) and b (6, ...): dynamics.solve_spd per vehicle, with
-    one reciprocal per pivot, on the whole batch at once."""
-    A = jnp.concatenate([M, b[:, None]], axis=1)
+    """Solve M x = b for SPD M (6, 6, ...) and b (6, ...) per vehicle: LDL^T of the lower
+    triangle (M is symmetric), one reciprocal per pivot, on the whole batch at once. The same
+    solution as dynamics.solve_spd to round-off, in a tenth of its operations."""
     n = M.shape[0]
-    keep = jnp.eye(n, dtype=bool).reshape((n, n, 1) + (1,) * (b.ndim - 1))
-    for k in range(n):
-        row = A[k] * (1.0 / A[k, k])
-        A = jnp.where(keep[k], row[None], A - A[:, k:k + 1] * row[None])
-    return A[:, n]
+    L = [[None] * n for _ in range(n)]
+    d_inv = [None] * n
+    dd = [None] * n
+    for j in range(n):
+        dj = M[j, j]
+        for k in range(j):
+            dj = dj - L[j][k] * L[j][k] * dd[k]
+        dd[j] = dj
+        d_inv[j] = 1.0 / dj
+        for i in range(j + 1, n):
+            a = M[i, j]
+            for k in range(j):
+                a = a - L[i][k] * L[j][k] * dd[k]
+            L[i][j] = a * d_inv[j]
+    y = [None] * n
+    for i in range(n):
+        yi = b[i]
+        for k in range(i):
+            yi = yi - L[i][k] * y[k]
+        y[i] = yi
+    x = [None] * n
+    for i in reversed(range(n)):
+        xi = y[i] * d_inv[i]
+        for k in range(i + 1, n):
+            xi = xi - L[k][i] * x[k]
+        x[i] = xi
+    return jnp.stack(x)
 
 
 def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
