@@ -404,31 +404,34 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
                        f(altitude), f(heading))
 
 
-def _wing_response_impl(pi: VehicleParams, env, s, u):
-    """Steady d(omega')/d(wing angles) at a trim state (ideal servos): the wings' Wagner states
-    settle to the new angles (their fixed point), forward-mode differentiation."""
+def _settled_omega_dot(pi: VehicleParams, env, s, u, wings):
+    """omega' (rad/s^2) at a trim state with the wing angles ``wings`` and the wings' Wagner
+    states settled to them (their fixed point; ideal servos)."""
     from .. import trim as trim_mod
     from ..dynamics import derivative_held, hold_controls
     from ..types import replace
 
-    s = replace(s, wagner=trim_mod._fixed_point(pi, env, s, hold_controls(pi, u), 6))
+    uu = Controls(wing_angle_rad=wings, throttle=u.throttle)
+    sw = replace(s, wing_angle=wings)
+    held = hold_controls(pi, uu)
+    sw = replace(sw, wagner=trim_mod._fixed_point(pi, env, sw, held, 6))
+    return derivative_held(pi, env, sw, held, 0.0).omega_b
 
-    def omega_dot(wings):
-        uu = Controls(wing_angle_rad=wings, throttle=u.throttle)
-        sw = replace(s, wing_angle=wings)
-        held = hold_controls(pi, uu)
-        sw = replace(sw, wagner=trim_mod._fixed_point(pi, env, sw, held, 6))
-        return derivative_held(pi, env, sw, held, 0.0).omega_b
 
-    import jax
-
-    return jax.jacfwd(omega_dot)(u.wing_angle_rad)
+WING_RESPONSE_STEP = 1e-4  # rad, central-difference step of the steady wing-angle response
 
 
 def _wing_response(pi, env, s, u):
+    """Steady d(omega')/d(wing angles) (3 x 3, rad/s^2 per rad) by central differences of the
+    settled response (one compiled function, called six times: a forward-mode Jacobian through
+    the fixed point's Newton iterations took several times longer to compile)."""
     import jax
 
-    return jax.jit(_wing_response_impl)(pi, env, s, u)
+    f = jax.jit(_settled_omega_dot)
+    h = WING_RESPONSE_STEP
+    w0 = u.wing_angle_rad
+    cols = [(f(pi, env, s, u, w0.at[j].add(h)) - f(pi, env, s, u, w0.at[j].add(-h))) / (2 * h) for j in range(3)]
+    return jnp.stack(cols, axis=1)
 
 
 @pytree
