@@ -138,9 +138,11 @@ def test_hover_level_hover_transitions_lose_under_2_m_and_end_in_stable_hover():
     assert speed[level[-1]] == pytest.approx(24.0, abs=1.0)  # level flight reached before the pitch-up
     assert nose_up[level[-1]] == pytest.approx(float(inp.level.trim_aoa), abs=0.05)
     wings = np.asarray(tr.controls.wing_angle_rad)
-    for k in (1, 3, 4):  # no command jump at the pitch-over, the pitch-up or the hand-over to hover
+    throttle = np.asarray(tr.controls.throttle)
+    for k in (1, 2, 3, 4):  # no command jump at any phase change
         i = np.argmax(phase == k)
         assert np.abs(np.diff(wings[i - 3:i + 3], axis=0)).max() < 0.1, TRANSITION_PHASES[k]
+        assert np.abs(np.diff(throttle[i - 3:i + 3], axis=0)).max() < 0.15, TRANSITION_PHASES[k]
     late = t > t[-1] - 1.0  # hovering again: at rest, nose up
     assert np.all(speed[late] < 0.3) and np.all(nose_up[late] > np.radians(80.0))
     assert np.linalg.norm(np.asarray(tr.final_state.omega_b)) < 0.1

@@ -35,9 +35,12 @@ def test_supervised_cycle_floating_exit_hover_entry_floating():
     changes = [e for e in log[1:] if e["from"] != e["to"]]
     assert [e["to"] for e in changes] == ["water-exit", "hover", "water-entry", "floating"]
     times = [e["time_s"] for e in changes]
-    assert times == sorted(times) and times[0] == pytest.approx(0.5, abs=0.011)
-    assert times[2] - times[1] == pytest.approx(2.0, abs=0.011)  # hovered for the planned time
-    assert set(MODES) >= {e["to"] for e in log}
+    assert times == sorted(times) and times[0] == pytest.approx(0.5, abs=1e-9)
+    assert times[2] - times[1] == pytest.approx(2.0, abs=1e-9)  # hovered for the planned time
+    assert [e["reason"] for e in changes] == ["planned time over", "vertical flight held", "planned time over",
+                                              "CG under the surface"]
+    cut = [e for e in log[1:] if e["from"] == e["to"] == "water-entry"]
+    assert len(cut) == 1 and times[2] < cut[0]["time_s"] < times[3]  # the rotors cut once, before the splash
 
 
 def test_plans_the_supervisor_cannot_fly_are_refused_with_the_step_named():
@@ -54,6 +57,14 @@ def test_plans_the_supervisor_cannot_fly_are_refused_with_the_step_named():
         plan_inputs(ex, [("floating", 1.0, (0.0, 0.0, 1.0))])
     with pytest.raises(ValueError, match="must be >= 0 s"):
         plan_inputs(ex, [("floating", -1.0)])
+    fake = object()  # transition inputs are not looked at by the checks below
+    with pytest.raises(ValueError, match="step 3 .transition.: after level-flight it must lead to hover"):
+        plan_inputs(ex, [("hover", 1.0), ("transition", 0.0), ("level-flight", 1.0), ("transition", 0.0),
+                         ("level-flight", 1.0)], transition=fake)
+    with pytest.raises(ValueError, match="plan step 0 .level-flight.: a plan starts"):
+        plan_inputs(ex, [("level-flight", 1.0), ("transition", 0.0), ("hover", 1.0)], transition=fake)
+    with pytest.raises(ValueError, match="step 1 .transition.: after hover it must lead to level-flight"):
+        plan_inputs(ex, [("hover", 1.0), ("transition", 0.0), ("hover", 1.0)], transition=fake)
 
 
 def test_blueprint_mission_flies_every_mode_in_order_and_ends_hovering():
@@ -102,7 +113,7 @@ def test_a_plan_with_vectored_swimming_runs_the_pilot_profile_from_the_step_star
     assert int(tr.status) == 0
     changes = [(e["to"], e["time_s"]) for e in mode_log(tr.time, tr.ctrl_states)[1:]]
     assert [c[0] for c in changes] == ["vectored-swimming", "floating"]
-    assert changes[0][1] == pytest.approx(0.5, abs=0.011) and changes[1][1] == pytest.approx(3.5, abs=0.011)
+    assert changes[0][1] == pytest.approx(0.5, abs=1e-9) and changes[1][1] == pytest.approx(3.5, abs=1e-9)
     t = np.asarray(tr.time)
     thr = np.asarray(tr.controls.throttle)
     swim = (t > 0.5) & (t < 3.5)

@@ -338,6 +338,7 @@ BLUEPRINT_PLAN = (  # (mode, planned time s[, hover set-point m or None[, climb 
     ("hover", 0.0, None, 3.0),  # (g) climb away
 )
 BLUEPRINT_DESCENT_MPS = 1.5  # m/s, sink rate of the landing set-point
+BLUEPRINT_DURATION_S = 62.0  # s
 
 
 def _blueprint_inputs(p):
@@ -357,18 +358,20 @@ def blueprint_metrics(p, env, time, states: State, controls, final) -> dict:
     return {"final_cg_height_m": float(z[-1]), "final_speed_mps": float(np.linalg.norm(np.asarray(final.velocity_b))),
             "final_nose_up_deg": float(np.degrees(np.arcsin(np.clip(R[2, 0], -1.0, 1.0)))),
             "final_rate_radps": float(np.linalg.norm(np.asarray(final.omega_b))),
-            "distance_flown_m": float(np.asarray(states.position_e)[:, 0].max())}
+            "distance_flown_m": float(np.asarray(states.position_e)[:, 0].max()),
+            "sim_time_s": float(np.asarray(time)[-1] - np.asarray(time)[0])}
 
 
 def blueprint_combine(m: dict) -> dict:
-    """mission_complete: every step of the plan entered in order, the run ending in stable
-    hover (nose up within 15 deg of vertical, speed below 0.5 m/s, body rates below 0.5 rad/s)
-    above the water."""
+    """mission_complete: the run lasted its whole duration (a failed run is cut short), every
+    step of the plan was entered in order, and it ends in stable hover (nose up within 15 deg of
+    vertical, speed below 0.5 m/s, body rates below 0.5 rad/s) above the water."""
     changes = [e["to"] for e in m["mode_log"][1:] if e["from"] != e["to"]]
     planned = [s[0] for s in BLUEPRINT_PLAN]
     hovering = (abs(m["final_nose_up_deg"] - 90.0) < 15.0 and m["final_speed_mps"] < 0.5
                 and m["final_rate_radps"] < 0.5 and m["final_cg_height_m"] > 1.0)
-    return {**m, "mission_complete": bool(changes == planned[1:] and hovering)}
+    whole = m["sim_time_s"] >= BLUEPRINT_DURATION_S - 0.02
+    return {**m, "mission_complete": bool(whole and changes == planned[1:] and hovering)}
 
 
 FLAPPING_STEADY_FROM_S = 5.0  # s: after the CPG's amplitude has built up and the speed has settled
@@ -414,7 +417,8 @@ SCENARIOS: dict[str, Scenario] = {
         *[_flapping_scenario(*spec) for spec in FLAPPING_TESTS],
         Scenario("blueprint", "the paper's Fig. 1 mission: vertical take-off from a platform, a level-flight leg, "
                  "back to hover and into the water, flapping-wing swimming, belly-sitter water exit, climb away",
-                 62.0, _blueprint_state, Supervisor(), _blueprint_inputs, blueprint_metrics, supervisor_report,
+                 BLUEPRINT_DURATION_S, _blueprint_state, Supervisor(), _blueprint_inputs, blueprint_metrics,
+                 supervisor_report,
                  blueprint_combine),
     ]
 }

@@ -370,8 +370,8 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
     """Trim at ``speed`` and linearise the body-rate response to the wing angles there.
 
     The allocation is the damped least-squares inverse of the steady d(omega')/d(wing angles)
-    (ideal servos, the wings' Wagner states settled; the model's own derivative by forward-mode
-    differentiation) times the inertia, so a
+    (ideal servos, the wings' Wagner states settled; the model's own derivative, by central
+    differences) times the inertia, so a
     commanded body moment M maps to wing-angle changes B^T (B B^T + damping I)^-1 J^-1 M.
     """
     from .. import trim as trim_mod
@@ -661,6 +661,7 @@ def elevator_table(p: VehicleParams, speed: float, alphas_deg=tuple(range(-10, 9
 
 
 HOVER_PHASE, PITCH_OVER, LEVEL_PHASE, PITCH_UP, HOVER_AGAIN = range(5)
+LEVEL_FADE_S = 1.0  # s, over which the throttle difference at the hand-over to level flight fades out
 TRANSITION_PHASES = ("hover", "pitch-over", "level-flight", "pitch-up", "hover")
 
 
@@ -674,6 +675,8 @@ class TransitionState:
     thrust: jnp.ndarray  # N, total thrust commanded at the previous step
     f_ext: jnp.ndarray  # N, observed vertical force other than the thrust (wings, body, ... minus the weight)
     m_int: jnp.ndarray  # (3,) N m, body-rate integral of the pitch-up
+    throttle: jnp.ndarray  # (n,) -, throttles commanded at the previous step
+    level_offset: jnp.ndarray  # (n,) -, throttle difference at the hand-over to level flight (fades out)
     target: jnp.ndarray  # (3,) m, hover set-point after the pitch-up
     hover: HoverState
     level: LevelState
@@ -710,8 +713,9 @@ class TransitionController:
     def init(self, inputs: TransitionInputs, state):
         dt = state.velocity_b.dtype
         z = jnp.zeros((), dt)
+        n = state.rotor_speed.shape[0]
         return TransitionState(jnp.zeros((), jnp.int32), z, jnp.full((), 0.5 * jnp.pi, dt), z, z, z, z,
-                               jnp.zeros((3,), dt), state.position_e, HoverController(self.dt).init(inputs.hover, state),
+                               jnp.zeros((3,), dt), jnp.zeros((n,), dt), jnp.zeros((n,), dt), state.position_e, HoverController(self.dt).init(inputs.hover, state),
                                LevelController(self.dt).init(inputs.level, state))
 
     def _pitch_ramp(self, inputs: TransitionInputs, cs: TransitionState, state, nose_up_d, observed):
@@ -743,7 +747,8 @@ class TransitionController:
         thrust = (mass * (grav + a_z) - carried) / jnp.maximum(jnp.sin(nose_up), 0.2)
         a = inputs.hover.allocation
         thrust = jnp.clip(thrust, 2 * a.thrust_min, 2 * a.thrust_max[0])
-        R_d = R_from_quat(quat_from_euler(jnp.zeros_like(nose_up_d), -nose_up_d, jnp.zeros_like(nose_up_d)))
+        yaw = jnp.zeros_like(nose_up_d) + lv.heading  # the ramps keep the level flight's heading
+        R_d = R_from_quat(quat_from_euler(jnp.zeros_like(nose_up_d), -nose_up_d, yaw))
         e_R = _vee_skew(R_d.T @ R - R.T @ R_d)
         w_d = -g.katt * e_R
         w_d = w_d * jnp.minimum(1.0, g.max_rate / jnp.maximum(jnp.linalg.norm(w_d), 1e-9))
@@ -789,7 +794,8 @@ class TransitionController:
         nose0 = jnp.where(changed & (nxt == PITCH_OVER), nose_up, cs.nose0)
         # the observer starts from the level trim: the thrust at the trim throttle, the wings carrying the rest
         start_up = changed & (nxt == PITCH_UP)
-        f_ext0 = inputs.hover.mass * inputs.hover.gravity - inputs.trim_thrust * R[2, 0]
+        # (with the thrust law's floor on sin(pitch), so that the first command is the trim's thrust)
+        f_ext0 = inputs.hover.mass * inputs.hover.gravity - inputs.trim_thrust * jnp.maximum(R[2, 0], 0.2)
         cs_r = dataclasses.replace(cs, f_ext=jnp.where(start_up, f_ext0, cs.f_ext), v_z=jnp.where(start_up, v_z, cs.v_z),
                                    thrust=jnp.where(start_up, inputs.trim_thrust, cs.thrust))
         # pitch-over: a smooth ramp in time from where it was to the trim incidence
@@ -803,7 +809,14 @@ class TransitionController:
         nose_up_d = jnp.clip(nose_ff + inputs.speed_pitch_gain * (speed - v_d), trim, 0.5 * jnp.pi)
         nose_d = jnp.where(nxt == PITCH_UP, nose_up_d, nose_over)
         z_int, f_ext, m_int, thrust, u_ramp = self._pitch_ramp(inputs, cs_r, state, nose_d, nxt == PITCH_UP)
-        ls_new, u_level = LevelController(self.dt)(inputs.level, cs.level, t, state)
+        level_cs = jax_tree_where(changed & (nxt == LEVEL_PHASE), LevelController(self.dt).init(inputs.level, state),
+                                  cs.level)  # each level leg starts its airspeed integral afresh
+        ls_new, u_level = LevelController(self.dt)(inputs.level, level_cs, t, state)
+        # bumpless throttle at the hand-over to level flight: the difference fades out over LEVEL_FADE_S
+        to_level = changed & (nxt == LEVEL_PHASE)
+        offset = jnp.where(to_level, cs.throttle - u_level.throttle, cs.level_offset)
+        fade = jnp.clip(1.0 - (t - t_phase) / LEVEL_FADE_S, 0.0, 1.0)
+        u_level = dataclasses.replace(u_level, throttle=jnp.clip(u_level.throttle + fade * offset, 0.0, 1.0))
         # hover set-point ahead of the hand-over point, where the position loop asks for the velocity
         # the vehicle has (bumpless), so that it stops there
         v_now = matvec(R, state.velocity_b)
@@ -813,9 +826,9 @@ class TransitionController:
         hs_new, u_hover = HoverController(self.dt)(hover_in, cs.hover, t, state)
         hovering = (nxt == HOVER_PHASE) | (nxt == HOVER_AGAIN)
         hs = jax_tree_where(hovering, hs_new, cs.hover)
-        ls = jax_tree_where(nxt == LEVEL_PHASE, ls_new, cs.level)
+        ls = jax_tree_where(nxt == LEVEL_PHASE, ls_new, level_cs)
         u = jax_tree_where(hovering, u_hover, jax_tree_where(nxt == LEVEL_PHASE, u_level, u_ramp))
         ramping = (nxt == PITCH_OVER) | (nxt == PITCH_UP)
         return TransitionState(nxt.astype(jnp.int32), t_phase, nose0, jnp.where(ramping, z_int, 0.0), v_z,
-                               jnp.where(ramping, thrust, 0.0), jnp.where(nxt == PITCH_UP, f_ext, 0.0), m_int, target,
-                               hs, ls), u
+                               jnp.where(ramping, thrust, 0.0), jnp.where(nxt == PITCH_UP, f_ext, 0.0), m_int,
+                               u.throttle, offset, target, hs, ls), u

@@ -106,11 +106,15 @@ def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=N
         a, b = MODES[modes[i - 1]], MODES[modes[i]]
         if b not in _NEXT[a]:
             raise ValueError(f"plan step {i}: {b} cannot follow {a} (after {a}: {', '.join(_NEXT[a])})")
-    if "transition" in [MODES[m] for m in modes]:
-        for i, m in enumerate(modes):
-            if MODES[m] == "transition" and (i == 0 or i == len(modes) - 1 or
-                                             MODES[modes[i - 1]] not in ("hover", "level-flight")):
-                raise ValueError(f"plan step {i} (transition): must come between hover and level flight")
+    names = [MODES[m] for m in modes]
+    if names[0] in ("transition", "level-flight"):
+        raise ValueError(f"plan step 0 ({names[0]}): a plan starts floating, hovering or swimming")
+    for i, name in enumerate(names):
+        if name == "transition":  # hover -> transition -> level flight, or level flight -> transition -> hover
+            after = names[i + 1] if i + 1 < len(names) else None
+            want = {"hover": "level-flight", "level-flight": "hover"}[names[i - 1]]
+            if after != want:
+                raise ValueError(f"plan step {i} (transition): after {names[i - 1]} it must lead to {want}")
     f = lambda v: jnp.asarray(v, jnp.float64)
     return SupervisorInputs(exit_in, jnp.asarray(modes, jnp.int32), f(times), f(np.stack(positions)), f(climbs), f(descent_rate),
                             f(touch_height), f(vertical_tolerance), f(vertical_rate), f(vertical_hold), transition,
@@ -161,7 +165,8 @@ class SupervisorState:
 
 @dataclasses.dataclass(frozen=True)
 class Supervisor:
-    """The mission state machine of the module docstring (runs at ``dt``, s)."""
+    """The mission state machine of the module docstring (runs at ``dt``, s). The first step
+    begins at t = 0: roll out from t0 = 0."""
 
     dt: float = 0.01
 
@@ -204,16 +209,19 @@ class Supervisor:
         tr_phase = cs.transition.phase if cs.transition is not None else jnp.zeros((), jnp.int32)
         # ---- is the current step done? (then, its planned time over, the next one begins)
         cut = cs.cut | ((mode == WATER_ENTRY) & (z < inputs.touch_height))
-        done_reason = jnp.select(
-            [mode == WATER_EXIT, mode == TRANSITION, mode == WATER_ENTRY],
-            [jnp.where((cs.exit.phase == 1) & (t - t_vert >= inputs.vertical_hold), VERTICAL_HELD, -1),
-             jnp.where(prev_mode == HOVER, jnp.where(tr_phase == LEVEL_PHASE, LEVEL_REACHED, -1),
-                       jnp.where(tr_phase == HOVER_AGAIN, HOVERING_AGAIN, -1)),
-             jnp.where(cut & (z < 0.0), UNDER_SURFACE, -1)], TIME_OVER)
-        advance = (done_reason >= 0) & (t - cs.t_mode >= inputs.plan_times[k]) & (k < last)
+        # (times compare with half a control step to spare: a planned time rounds to the nearest
+        # step, and the decision does not hang on the last bit of t)
+        half = 0.5 * self.dt
+        conds = [mode == WATER_EXIT, mode == TRANSITION, mode == WATER_ENTRY]
+        done = jnp.select(conds, [(cs.exit.phase == 1) & (t - t_vert >= inputs.vertical_hold - half),
+                                  jnp.where(prev_mode == HOVER, tr_phase == LEVEL_PHASE, tr_phase == HOVER_AGAIN),
+                                  cut & (z < 0.0)], True)
+        why = jnp.select(conds, [VERTICAL_HELD, jnp.where(prev_mode == HOVER, LEVEL_REACHED, HOVERING_AGAIN),
+                                 UNDER_SURFACE], TIME_OVER)
+        advance = done & (t - cs.t_mode >= inputs.plan_times[k] - half) & (k < last)
         k_new = jnp.where(advance, k + 1, k)
         new_mode = inputs.plan_modes[k_new]
-        reason = jnp.where(advance, done_reason, cs.reason)
+        reason = jnp.where(advance, why, cs.reason)
         reason = jnp.where((mode == WATER_ENTRY) & cut & ~cs.cut & ~advance, ROTORS_OFF, reason)
         t_mode = jnp.where(advance, t, cs.t_mode)
         entering = lambda m: advance & (new_mode == m)
@@ -245,21 +253,22 @@ class Supervisor:
         hs = jax_tree_where(flying, hs_new, hover_state)
         n = state.rotor_speed.shape[0]
         dtype = state.velocity_b.dtype
-        u_float = Controls(wing_angle_rad=jnp.zeros((3,), dtype), throttle=jnp.zeros((n,), dtype))
-        u_cut = u_float
-        u = jax_tree_where(new_mode == WATER_EXIT, u_exit, jax_tree_where(flying, u_hover,
-                           jax_tree_where(new_mode == WATER_ENTRY, u_cut, u_float)))
+        u_off = Controls(wing_angle_rad=jnp.zeros((3,), dtype), throttle=jnp.zeros((n,), dtype))  # floating, cut
+        u = jax_tree_where(new_mode == WATER_EXIT, u_exit, jax_tree_where(flying, u_hover, u_off))
         ts = cs.transition
         if ts is not None:  # transition and level flight
-            nose = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
             start_over = entering(TRANSITION) & (mode == HOVER)
             ts = dataclasses.replace(
                 ts, phase=jnp.where(start_over, PITCH_OVER, ts.phase).astype(jnp.int32),
-                t_phase=jnp.where(start_over, t, ts.t_phase), nose0=jnp.where(start_over, nose, ts.nose0),
+                t_phase=jnp.where(start_over, t, ts.t_phase), nose0=jnp.where(start_over, nose_up, ts.nose0),
                 z_int=jnp.where(start_over, 0.0, ts.z_int),
                 hover=jax_tree_where(start_over, cs.hover, ts.hover))
             # the pitch-up begins when the plan leaves level flight
-            tr_in = dataclasses.replace(inputs.transition, start=jnp.full_like(t, jnp.inf),
+            # ... on the heading the hover before it held (the plan's, or the vehicle's since a water exit)
+            tr_in = dataclasses.replace(inputs.transition,
+                                        hover=dataclasses.replace(inputs.transition.hover, heading=heading),
+                                        level=dataclasses.replace(inputs.transition.level, heading=heading),
+                                        start=jnp.full_like(t, jnp.inf),
                                         back_start=jnp.where((new_mode == TRANSITION) & (mode != HOVER) &
                                                              ((mode == LEVEL) | (ts.phase >= PITCH_UP)), t - 1.0,
                                                              jnp.inf))
@@ -290,12 +299,14 @@ def mode_log(time, ctrl_states: SupervisorState) -> list[dict]:
     modes = np.asarray(ctrl_states.mode)
     reasons = np.asarray(ctrl_states.reason)
     cut = np.asarray(ctrl_states.cut)
+    t_mode = np.asarray(ctrl_states.t_mode)
+    # row i holds the state after the controller call at t[i - 1]: a change happened at that call
     log = [{"time_s": float(t[0]), "from": None, "to": MODES[int(modes[0])], "reason": REASONS[START]}]
     for i in range(1, len(t)):
         if steps[i] != steps[i - 1]:
-            log.append({"time_s": float(t[i]), "from": MODES[int(modes[i - 1])], "to": MODES[int(modes[i])],
+            log.append({"time_s": float(t_mode[i]), "from": MODES[int(modes[i - 1])], "to": MODES[int(modes[i])],
                         "reason": REASONS[int(reasons[i])]})
         elif cut[i] and not cut[i - 1]:
-            log.append({"time_s": float(t[i]), "from": MODES[int(modes[i])], "to": MODES[int(modes[i])],
+            log.append({"time_s": float(t[i - 1]), "from": MODES[int(modes[i])], "to": MODES[int(modes[i])],
                         "reason": REASONS[ROTORS_OFF]})
     return log
