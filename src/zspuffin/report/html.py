@@ -42,13 +42,10 @@ FIGURE_CAPTIONS = {
 
 
 def _fmt(v) -> str:
-    if v is None:
-        return "&ndash;"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, float)):
-        return f"{v:.4g}"
-    return escape(str(v))
+    """The printed table's value (zspuffin.reproduce.fmt), escaped; an en dash for none."""
+    from ..reproduce import fmt
+
+    return "&ndash;" if v is None else escape(fmt(v))
 
 
 def data_uri(path: Path) -> str:
