@@ -107,24 +107,26 @@ def single_rate(overrides: dict, seconds: float, repeats: int) -> float:
     return seconds / 1e-3 / best(run, repeats)
 
 
-def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:
-    """Vehicle-steps per second of jit(vmap(rollout)) over a batch of initial heights."""
+def _batch_setup(overrides: dict, batch: int, dtype):
+    """(params, environment, controls, states) of a batch of initial heights, cast to dtype."""
     import jax
     import jax.numpy as jnp
 
-    from zspuffin import (
-        Hold,
-        load_vehicle,
-        make_environment,
-        make_state,
-        rollout,
-        zero_controls,
-    )
+    from zspuffin import load_vehicle, make_environment, make_state, zero_controls
     from zspuffin.sim import to_dtype
 
     p, env, u = load_vehicle(overrides=overrides), make_environment(), zero_controls()
     sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, batch))
-    pb, eb, ub, sb = to_dtype(p, dtype), to_dtype(env, dtype), to_dtype(u, dtype), to_dtype(sb, dtype)
+    return to_dtype(p, dtype), to_dtype(env, dtype), to_dtype(u, dtype), to_dtype(sb, dtype)
+
+
+def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:
+    """Vehicle-steps per second of jit(vmap(rollout)) over a batch of initial heights."""
+    import jax
+
+    from zspuffin import Hold, rollout
+
+    pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
     f = jax.jit(jax.vmap(lambda st: rollout(pb, eb, st, Hold(), ub, seconds).final_state))
     jax.block_until_ready(f(sb))
     return batch * seconds / 1e-3 / best(lambda: jax.block_until_ready(f(sb)), repeats)
@@ -133,15 +135,10 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
 def passive_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:
     """Vehicle-steps per second of zspuffin.batch.passive_rollout (batch last, split over the CPU devices)."""
     import jax
-    import jax.numpy as jnp
 
-    from zspuffin import load_vehicle, make_environment, make_state, zero_controls
     from zspuffin.batch import passive_rollout
-    from zspuffin.sim import to_dtype
 
-    p, env, u = load_vehicle(overrides=overrides), make_environment(), zero_controls()
-    sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, batch))
-    pb, eb, ub, sb = to_dtype(p, dtype), to_dtype(env, dtype), to_dtype(u, dtype), to_dtype(sb, dtype)
+    pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
     run = lambda: jax.block_until_ready(passive_rollout(pb, eb, sb, ub, seconds).final_state)
     run()
     return batch * seconds / 1e-3 / best(run, repeats)
