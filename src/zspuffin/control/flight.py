@@ -366,13 +366,14 @@ class LevelInputs:
 
 
 def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: float, heading: float = 0.0,
-                 env=None, damping: float = 1e-3) -> LevelInputs:
+                 env=None, damping: float = 1e-3, allocation: Allocation | None = None) -> LevelInputs:
     """Trim at ``speed`` and linearise the body-rate response to the wing angles there.
 
     The allocation is the damped least-squares inverse of the steady d(omega')/d(wing angles)
     (ideal servos, the wings' Wagner states settled; the model's own derivative, by central
     differences) times the inertia, so a
     commanded body moment M maps to wing-angle changes B^T (B B^T + damping I)^-1 J^-1 M.
+    ``allocation`` (the vehicle's :func:`make_allocation`) is made here when not given.
     """
     from .. import trim as trim_mod
     from ..environment import make_environment
@@ -390,7 +391,7 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
     alloc = B.T @ np.linalg.inv(B @ B.T + damping * np.trace(B @ B.T) * np.eye(3)) @ np.linalg.inv(J)
     # yaw by differential thrust (the vehicle has no fin): M_z = -(y_1 T_1 + y_2 T_2), dT/d(throttle)
     # from the static table in air at the trim throttle (a stiff propeller at 24 m/s gives less)
-    tab = make_allocation(p, cfg)
+    tab = make_allocation(p, cfg) if allocation is None else allocation
     slope = float(np.interp(row["throttle"], np.asarray(tab.table_duty)[1:], np.diff(np.asarray(tab.table_thrust))
                             / np.diff(np.asarray(tab.table_duty))))
     y = np.asarray(p.rotors.hub0_b)[:, 1]
@@ -604,9 +605,9 @@ def transition_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitud
     """Hover at ``altitude``, pitch over into level flight at the trim of ``speed`` from ``start``
     (s) and, from ``back_start``, pitch up back into hover (times in s, speeds in m/s)."""
     w = p.wings
-    level = level_inputs(p, cfg, speed, altitude)
-    alphas, elevators = elevator_table(p, 0.75 * speed)
     alloc = make_allocation(p, cfg)
+    level = level_inputs(p, cfg, speed, altitude, allocation=alloc)
+    alphas, elevators = elevator_table(p, 0.75 * speed)
     n = p.rotors.diameter.shape[0]
     trim_thrust = n * float(np.interp(float(level.trim_throttle), np.asarray(alloc.table_duty), np.asarray(alloc.table_thrust)))
     moving = np.asarray(w.part) < 2
@@ -672,7 +673,6 @@ class TransitionState:
     nose0: jnp.ndarray  # rad, nose-up pitch when the current pitch ramp began (the ramp starts there)
     z_int: jnp.ndarray  # m s, altitude-error integral of the thrust loop
     v_z: jnp.ndarray  # m/s, vertical velocity at the previous step (the observer's acceleration)
-    thrust: jnp.ndarray  # N, total thrust commanded at the previous step
     f_ext: jnp.ndarray  # N, observed vertical force other than the thrust (wings, body, ... minus the weight)
     m_int: jnp.ndarray  # (3,) N m, body-rate integral of the pitch-up
     throttle: jnp.ndarray  # (n,) -, throttles commanded at the previous step
@@ -714,8 +714,9 @@ class TransitionController:
         dt = state.velocity_b.dtype
         z = jnp.zeros((), dt)
         n = state.rotor_speed.shape[0]
-        return TransitionState(jnp.zeros((), jnp.int32), z, jnp.full((), 0.5 * jnp.pi, dt), z, z, z, z,
-                               jnp.zeros((3,), dt), jnp.zeros((n,), dt), jnp.zeros((n,), dt), state.position_e, HoverController(self.dt).init(inputs.hover, state),
+        return TransitionState(jnp.zeros((), jnp.int32), z, jnp.full((), 0.5 * jnp.pi, dt), z, z, z,
+                               jnp.zeros((3,), dt), jnp.zeros((n,), dt), jnp.zeros((n,), dt), state.position_e,
+                               HoverController(self.dt).init(inputs.hover, state),
                                LevelController(self.dt).init(inputs.level, state))
 
     def _pitch_ramp(self, inputs: TransitionInputs, cs: TransitionState, state, nose_up_d, observed):
@@ -774,7 +775,7 @@ class TransitionController:
         rotor_moment = rotor_moment.at[1].multiply(jnp.where(observed, jnp.clip(1.0 - lift_share / 0.3, 0.0, 1.0), 1.0))
         t_rot, tilt, _ = allocate(a, thrust, rotor_moment)
         wings = lift_share * lv.trim_wings + aero + jnp.concatenate([tilt, jnp.zeros((1,), om.dtype)])
-        return z_int, f_ext, m_int, thrust, Controls(wing_angle_rad=wings, throttle=throttle_for(a, t_rot))
+        return z_int, f_ext, m_int, Controls(wing_angle_rad=wings, throttle=throttle_for(a, t_rot))
 
     def __call__(self, inputs: TransitionInputs, cs: TransitionState, t, state):
         trim = inputs.level.trim_aoa
@@ -796,8 +797,7 @@ class TransitionController:
         start_up = changed & (nxt == PITCH_UP)
         # (with the thrust law's floor on sin(pitch), so that the first command is the trim's thrust)
         f_ext0 = inputs.hover.mass * inputs.hover.gravity - inputs.trim_thrust * jnp.maximum(R[2, 0], 0.2)
-        cs_r = dataclasses.replace(cs, f_ext=jnp.where(start_up, f_ext0, cs.f_ext), v_z=jnp.where(start_up, v_z, cs.v_z),
-                                   thrust=jnp.where(start_up, inputs.trim_thrust, cs.thrust))
+        cs_r = dataclasses.replace(cs, f_ext=jnp.where(start_up, f_ext0, cs.f_ext), v_z=jnp.where(start_up, v_z, cs.v_z))
         # pitch-over: a smooth ramp in time from where it was to the trim incidence
         x = jnp.clip((t - t_phase) / inputs.pitch_time, 0.0, 1.0)
         nose_over = nose0 - (nose0 - trim) * x * x * (3.0 - 2.0 * x)
@@ -808,7 +808,7 @@ class TransitionController:
         nose_ff = trim + (0.5 * jnp.pi - trim) * (1.0 - (v_d / v_trim) ** 2)
         nose_up_d = jnp.clip(nose_ff + inputs.speed_pitch_gain * (speed - v_d), trim, 0.5 * jnp.pi)
         nose_d = jnp.where(nxt == PITCH_UP, nose_up_d, nose_over)
-        z_int, f_ext, m_int, thrust, u_ramp = self._pitch_ramp(inputs, cs_r, state, nose_d, nxt == PITCH_UP)
+        z_int, f_ext, m_int, u_ramp = self._pitch_ramp(inputs, cs_r, state, nose_d, nxt == PITCH_UP)
         level_cs = jax_tree_where(changed & (nxt == LEVEL_PHASE), LevelController(self.dt).init(inputs.level, state),
                                   cs.level)  # each level leg starts its airspeed integral afresh
         ls_new, u_level = LevelController(self.dt)(inputs.level, level_cs, t, state)
@@ -830,5 +830,5 @@ class TransitionController:
         u = jax_tree_where(hovering, u_hover, jax_tree_where(nxt == LEVEL_PHASE, u_level, u_ramp))
         ramping = (nxt == PITCH_OVER) | (nxt == PITCH_UP)
         return TransitionState(nxt.astype(jnp.int32), t_phase, nose0, jnp.where(ramping, z_int, 0.0), v_z,
-                               jnp.where(ramping, thrust, 0.0), jnp.where(nxt == PITCH_UP, f_ext, 0.0), m_int,
+                               jnp.where(nxt == PITCH_UP, f_ext, 0.0), m_int,
                                u.throttle, offset, target, hs, ls), u
