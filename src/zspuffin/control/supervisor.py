@@ -36,7 +36,7 @@ import numpy as np
 
 from ..frames import R_from_quat
 from ..types import Controls, pytree
-from .flight import (HOVER_AGAIN, LEVEL_PHASE, PITCH_OVER, PITCH_UP, ExitInputs, ExitState, HoverController,
+from .flight import (HOVER_AGAIN, LEVEL_PHASE, PITCH_OVER, ExitInputs, ExitState, HoverController,
                      HoverState, TransitionController, WaterExitController, jax_tree_where)
 
 MODES = ("floating", "water-exit", "hover", "transition", "level-flight", "water-entry", "vectored-swimming",
@@ -263,15 +263,14 @@ class Supervisor:
                 t_phase=jnp.where(start_over, t, ts.t_phase), nose0=jnp.where(start_over, nose_up, ts.nose0),
                 z_int=jnp.where(start_over, 0.0, ts.z_int),
                 hover=jax_tree_where(start_over, cs.hover, ts.hover))
-            # the pitch-up begins when the plan leaves level flight
-            # ... on the heading the hover before it held (the plan's, or the vehicle's since a water exit)
+            # the pitch-up begins with a transition step that follows level flight; both fly the
+            # heading the hover before them held (the plan's, or the vehicle's since a water exit)
+            after_level = (new_mode == TRANSITION) & (inputs.plan_modes[jnp.maximum(k_new - 1, 0)] == LEVEL)
             tr_in = dataclasses.replace(inputs.transition,
                                         hover=dataclasses.replace(inputs.transition.hover, heading=heading),
                                         level=dataclasses.replace(inputs.transition.level, heading=heading),
                                         start=jnp.full_like(t, jnp.inf),
-                                        back_start=jnp.where((new_mode == TRANSITION) & (mode != HOVER) &
-                                                             ((mode == LEVEL) | (ts.phase >= PITCH_UP)), t - 1.0,
-                                                             jnp.inf))
+                                        back_start=jnp.where(after_level, t - 1.0, jnp.inf))
             ts_new, u_tr = tc(tr_in, ts, t, state)
             active = (new_mode == TRANSITION) | (new_mode == LEVEL)
             ts = jax_tree_where(active, ts_new, ts)
