@@ -1,6 +1,7 @@
 """Hydrostatics from volume elements against hand formulas and exact polyhedron slicing."""
 
 import numpy as np
+import jax.numpy as jnp
 import pytest
 from scipy.optimize import brentq
 from scipy.spatial import ConvexHull, HalfspaceIntersection
@@ -175,3 +176,43 @@ def test_sphere_fraction_is_the_spherical_cap_volume():
         cap = np.pi * h * h * (3 * r - h) / 3
         assert float(sphere_wetted_fraction(0.0, d, r)) == pytest.approx(cap / (4 / 3 * np.pi * r**3), abs=1e-15)
     assert float(sphere_wetted_fraction(0.0, -1.0, r)) == 0.0 and float(sphere_wetted_fraction(0.0, 1.0, r)) == 1.0
+
+
+def _box_share_truncated_powers(x, w):
+    """Independent answer for boxes that are not thin: P(U_a + U_b + U_c <= x) by inclusion-exclusion."""
+    total = 0.0
+    for mask in range(8):
+        shift = sum(w[i] for i in range(3) if mask >> i & 1)
+        total += (-1) ** bin(mask).count("1") * max(x - shift, 0.0) ** 3
+    return total / (6 * w[0] * w[1] * w[2])
+
+
+def test_fast_box_fraction_equals_the_reference_and_inclusion_exclusion():
+    from zspuffin.environment import box_wetted_fraction3, box_wetted_fraction_fast
+
+    rng = np.random.default_rng(3)
+    n = 4000
+    w = rng.uniform(0.0, 0.2, (n, 3)) * (rng.uniform(size=(n, 3)) < 0.85)
+    w[:, 0] += 1e-3
+    w[:200, 1:] = 0.0  # level boxes
+    w[200:400, 2] = 1e-7  # a thin plate
+    z = rng.uniform(-0.3, 0.3, n)
+    f_ref, d_ref = box_wetted_fraction3(z, 0.0, w[:, 0], w[:, 1], w[:, 2], True)
+    f, d = box_wetted_fraction_fast(z, 0.0, w[:, 0], w[:, 1], w[:, 2])
+    np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(d, d_ref, rtol=1e-11, atol=1e-9)
+    thick = np.all(w > 0.02, axis=1)
+    s = w.sum(1)
+    exact = [_box_share_truncated_powers(float(np.clip(-zi + si / 2, 0, si)), wi)
+             for zi, si, wi in zip(z[thick], s[thick], w[thick])]
+    np.testing.assert_allclose(np.asarray(f)[thick], exact, rtol=0, atol=1e-12)
+    # the density is d(share)/d(eta): central differences of the share
+    h = 1e-6
+    fp = box_wetted_fraction_fast(z, h, w[:, 0], w[:, 1], w[:, 2])[0]
+    fm = box_wetted_fraction_fast(z, -h, w[:, 0], w[:, 1], w[:, 2])[0]
+    ok = thick & (np.abs(np.abs(z) - s / 2) > 1e-4)
+    np.testing.assert_allclose(np.asarray(d)[ok], ((np.asarray(fp) - np.asarray(fm)) / (2 * h))[ok], rtol=1e-5, atol=1e-5)
+    # float32: bounded by its precision, including the thin plates
+    f32, d32 = box_wetted_fraction_fast(*(jnp.asarray(a, jnp.float32) for a in (z, 0.0, w[:, 0], w[:, 1], w[:, 2])))
+    assert np.max(np.abs(np.asarray(f32) - np.asarray(f_ref))) < 1e-6
+    assert np.max(np.abs(np.asarray(d32) - np.asarray(d_ref)) / (1 + np.abs(np.asarray(d_ref)))) < 1e-4

@@ -39,6 +39,8 @@ from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, rk4_step, st
 from .types import Controls, Environment, State, VehicleParams, complete_state, pytree
 
 CHUNK = 128  # vehicles per chunk of a device's share (see passive_rollout)
+TRIL = [(i, j) for i in range(6) for j in range(i + 1)]  # the 6x6 lower triangle, row by row
+TRIL_FLAT = np.array([6 * i + j for i, j in TRIL])
 
 
 def use_all_cores(n: int | None = None):
@@ -100,7 +102,7 @@ class Kernel:
     m_n: jax.Array  # (S, 1...) kg, fully wetted normal added mass
     i_p: jax.Array  # (S, 1...) kg m^2, pitch added inertia
     drag_area: jax.Array  # (2S, 1...) [cd_normal; cf_chord] * chord * span
-    am: jax.Array  # (36, S + E) fully wetted 6x6 added mass of each strip and ellipsoid, flattened
+    am: jax.Array  # (21, S + E) fully wetted 6x6 added mass of each strip and ellipsoid, lower triangle (TRIL)
     ell_c: jax.Array  # (3, E, 1...)
     ell_semi: jax.Array  # (3, E, 1...)
     ell_vol: jax.Array  # (E, 1...)
@@ -127,7 +129,7 @@ def make_kernel(p: VehicleParams, controls: Controls, nb: int = 1) -> Kernel:
         chord=sca(w.chord), span=sca(w.span), thick=sca(w.thickness_eq), strip_vol=sca(w.volume),
         m_n=sca(w.added_mass_normal), i_p=sca(w.added_inertia_pitch),
         drag_area=sca(jnp.concatenate([w.cd_normal * area, w.cf_chord * area])),
-        am=jnp.concatenate([wg.added_mass_b, el.added_mass.reshape(-1, 36)]).T,
+        am=jnp.concatenate([wg.added_mass_b, el.added_mass.reshape(-1, 36)])[:, TRIL_FLAT].T,
         ell_c=vec(el.center_b), ell_semi=vec(el.semi_axes), ell_vol=sca(el.volume),
         ell_am6=el.added_mass.reshape(-1, 6), rigid=sca(rigid_body_mass_matrix(p)),
         hub=vec(wg.rotor_hub_b), axis=vec(wg.rotor_axis_b), throttle=wg.throttle, full_volume=full_volume(p),
@@ -185,10 +187,12 @@ def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
         v_cell = f_cell * k.cell_vol
     ezs = ez[:, None]
     n = k.chord.shape[0]
-    proj = k.proj @ ez  # (4S, ...): heights of the mid-chords, vertical components of the edges
-    z_s = pos[2] + proj[:n]
-    f_s, d_s = _box(p, z_s, _surface(env, pos, R, k.proj[:n], z_s, t), k.chord * jnp.abs(proj[n:2 * n]),
-                    k.span * jnp.abs(proj[2 * n:3 * n]), k.thick * jnp.abs(proj[3 * n:]))
+    # heights of the mid-chords, vertical components of the edges: four products, not one of
+    # (4S, 3) sliced (XLA recomputes a fused product whole in each user of a slice)
+    proj = [k.proj[i * n:(i + 1) * n] @ ez for i in range(4)]
+    z_s = pos[2] + proj[0]
+    f_s, d_s = _box(p, z_s, _surface(env, pos, R, k.proj[:n], z_s, t), k.chord * jnp.abs(proj[1]),
+                    k.span * jnp.abs(proj[2]), k.thick * jnp.abs(proj[3]))
     z_e = pos[2] + _dot(k.ell_c, ezs)
     eta_e = _surface(env, pos, R, jnp.moveaxis(k.ell_c.reshape(3, -1), 0, -1), z_e, t)
     ge = k.ell_semi * ezs
@@ -230,8 +234,12 @@ def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
     drag = k.jacT @ (-0.5 * envm.blend_density(env, f2) * k.drag_area * vel * jnp.abs(vel))
 
     # ---- added mass of the wetted strips and ellipsoids (6x6 per vehicle, flattened)
+    # one product for the 21 entries of the symmetric matrix, M[i][j] its rows (separate arrays:
+    # XLA would recompute an elementwise (36, B) result whole in each user of one entry)
     bs = v.shape[1:]
-    M = (scale * (k.am @ jnp.concatenate([f_s, f_e]))).reshape((6, 6) + bs)
+    m_low = k.am @ (scale * jnp.concatenate([f_s, f_e]))
+    entry = {ij: m_low[r] for r, ij in enumerate(TRIL)}
+    M = [[entry[(i, j) if i >= j else (j, i)] for j in range(6)] for i in range(6)]
 
     # ---- rotors (body wrench and rotor accelerations)
     omx = om[:, None]
@@ -255,8 +263,9 @@ def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
     rot_m = jnp.sum(_cross(k.hub, f_rot), 1) + jnp.sum(m_each, 1)
 
     # ---- Kirchhoff terms of the added mass (Coriolis, Munk moment, current)
-    pa = jnp.sum(M * nu_r[None], 1)
-    dcur = jnp.sum(M[:, :3] * _cross(om, current_b)[None], 1)
+    oc = _cross(om, current_b)
+    pa = jnp.stack([sum_ordered([M[i][j] * nu_r[j] for j in range(6)]) for i in range(6)])
+    dcur = jnp.stack([sum_ordered([M[i][j] * oc[j] for j in range(3)]) for i in range(6)])
     pa1, pa2 = pa[:3], pa[3:]
     c_a = jnp.concatenate([_cross(om, pa1), _cross(om, pa2) + _cross(nu_r[:3], pa1)])
     I = p.inertia_b
@@ -289,7 +298,7 @@ def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
     if p.mount == "fixed":
         nu_dot = jnp.zeros_like(tau)
     else:
-        nu_dot = _solve(M + k.rigid, tau)
+        nu_dot = _solve([[M[i][j] + k.rigid[i, j] for j in range(6)] for i in range(6)], tau)
     qd = 0.5 * jnp.stack([-q[1] * om[0] - q[2] * om[1] - q[3] * om[2],
                           q[0] * om[0] + q[2] * om[2] - q[3] * om[1],
                           q[0] * om[1] - q[1] * om[2] + q[3] * om[0],

@@ -151,24 +151,20 @@ def _surface(env, pos, R, center_b, z, t):
     return envm.surface_elevation(env, x, y, t)
 
 
-def _box_fraction(p, z, eta, widths, fast=False):
+def _box_fraction(p, z, eta, widths):
     """Wetted fraction of box elements with projected vertical edge lengths ``widths`` (n, 3),
-    and its derivative with respect to the surface height (1/m). ``fast``: reciprocals instead
-    of divisions (environment.box_wetted_fraction_fast, equal to round-off)."""
+    and its derivative with respect to the surface height (1/m), by
+    ``environment.box_wetted_fraction_fast`` (equal to ``box_wetted_fraction`` to round-off)."""
     if p.cell_model == "linear":
         extent = jnp.sum(widths, -1)
         f = envm.wetted_fraction(z, eta, extent)
         return f, jnp.where((f > 0) & (f < 1), 1.0 / extent, 0.0)
-    if fast:
-        return envm.box_wetted_fraction_fast(z, eta, widths[..., 0], widths[..., 1], widths[..., 2])
-    return envm.box_wetted_fraction(z, eta, widths, with_density=True)
+    return envm.box_wetted_fraction_fast(z, eta, widths[..., 0], widths[..., 1], widths[..., 2])
 
 
-def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=None, elementwise=False,
-              fast_box=False) -> Immersion:
+def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=None, elementwise=False) -> Immersion:
     """Wetted fractions, submerged volume and its moment. ``elementwise`` writes the small matrix
-    products as broadcast sums (the passive model's form: no dot kernels; equal to round-off);
-    ``fast_box`` computes the box fractions with reciprocals (``_box_fraction``)."""
+    products as broadcast sums (the passive model's form: no dot kernels; equal to round-off)."""
     R = R_from_quat(state.quat_be) if R is None else R
     mv = (lambda m, x: jnp.sum(m * x, -1)) if elementwise else (lambda m, x: m @ x)
     vm = (lambda x, m: jnp.sum(x[:, None] * m, 0)) if elementwise else (lambda x, m: x @ m)
@@ -178,17 +174,16 @@ def immersion(p: VehicleParams, env: Environment, state: State, wg: Held, t, R=N
     # box cells
     if hull.volume.shape[0] > 0:  # static: box cells
         z_c = pos[2] + mv(hull.center_b, ez_b)
-        f_cell, _ = _box_fraction(p, z_c, _surface(env, pos, R, hull.center_b, z_c, t), hull.size * jnp.abs(ez_b),
-                                  fast_box)
+        f_cell, _ = _box_fraction(p, z_c, _surface(env, pos, R, hull.center_b, z_c, t), hull.size * jnp.abs(ez_b))
     else:
         f_cell = jnp.zeros_like(hull.volume)
-    # wing strips: one product gives heights and the vertical projections of the edges
+    # wing strips: heights and the vertical projections of the edges, four products (XLA
+    # recomputes a fused product whole in each user of one of its slices)
     n = w.chord.shape[0]
-    proj = mv(wg.projections, ez_b)
-    z_s = pos[2] + proj[:n]
-    widths = jnp.stack([w.chord * jnp.abs(proj[n:2 * n]), w.span * jnp.abs(proj[2 * n:3 * n]),
-                        w.thickness_eq * jnp.abs(proj[3 * n:])], -1)
-    f_strip, d_strip = _box_fraction(p, z_s, _surface(env, pos, R, wg.center_b, z_s, t), widths, fast_box)
+    proj = [mv(wg.projections[i * n:(i + 1) * n], ez_b) for i in range(4)]
+    z_s = pos[2] + proj[0]
+    widths = jnp.stack([w.chord * jnp.abs(proj[1]), w.span * jnp.abs(proj[2]), w.thickness_eq * jnp.abs(proj[3])], -1)
+    f_strip, d_strip = _box_fraction(p, z_s, _surface(env, pos, R, wg.center_b, z_s, t), widths)
     f_ell, c_ell, d_ell = ellipsoid_slice(p.ellipsoids, env, pos, R, t)
     v_cell = f_cell * hull.volume
     v_strip = f_strip * w.volume
@@ -270,21 +265,22 @@ def solve_spd(M, b):
 
 def solve_spd_ldl(M, b):
     """Solve M x = b for a small SPD M (n, n, ...) and b (n, ...), element by element: LDL^T of
-    the lower triangle (M is symmetric), one reciprocal per pivot. Trailing axes are a batch
-    (zspuffin.batch solves all its vehicles at once). The same solution as ``solve_spd`` to
-    round-off, in a tenth of its operations."""
-    n = M.shape[0]
+    the lower triangle (M is symmetric, only M[i][j] with i >= j is read), one reciprocal per
+    pivot. Trailing axes are a batch (zspuffin.batch solves all its vehicles at once); M may
+    also be rows of separate arrays (M[i][j]). The same solution as ``solve_spd`` to round-off,
+    in a tenth of its operations."""
+    n = len(M)
     L = [[None] * n for _ in range(n)]
     d_inv = [None] * n
     dd = [None] * n
     for j in range(n):
-        dj = M[j, j]
+        dj = M[j][j]
         for k in range(j):
             dj = dj - L[j][k] * L[j][k] * dd[k]
         dd[j] = dj
         d_inv[j] = 1.0 / dj
         for i in range(j + 1, n):
-            a = M[i, j]
+            a = M[i][j]
             for k in range(j):
                 a = a - L[i][k] * L[j][k] * dd[k]
             L[i][j] = a * d_inv[j]

@@ -212,9 +212,15 @@ def box_wetted_fraction3(z_center, eta, w0, w1, w2, with_density=False):
 
 
 def box_wetted_fraction_fast(z_center, eta, w0, w1, w2):
-    """(share, d(share)/d(eta)) as ``box_wetted_fraction3(..., with_density=True)``, with four
-    divisions in place of its fourteen (the same piecewise formulas): equal to it to round-off,
-    and several times cheaper in vectorized code, where the divisions dominate."""
+    """(share, d(share)/d(eta)) as ``box_wetted_fraction3(..., with_density=True)``, equal to
+    it to round-off and about a third of its operations in vectorized code.
+
+    The sum of the three uniforms is symmetric about its mean, so the share at depth x is one
+    minus the share at s - x (s = a + b + c) and the density is the same at both: only the
+    lower half, x' = min(x, s - x) <= s / 2, is evaluated. There x' - a <= c / 2, so K(x' - a)
+    and G(x' - a) need only their first piece, and the two upper pieces of K merge into
+    K(y) = y - (b + c) / 2 + K_c(b + c - y) (G's reflection). Three divisions.
+    """
     a = jnp.maximum(jnp.maximum(w0, w1), w2)
     c = jnp.minimum(jnp.minimum(w0, w1), w2)
     b = w0 + w1 + w2 - a - c
@@ -222,29 +228,28 @@ def box_wetted_fraction_fast(z_center, eta, w0, w1, w2):
     b = jnp.maximum(b, tiny)
     c = jnp.maximum(c, tiny)
     bc = b + c
-    x = jnp.clip(eta - z_center + 0.5 * (a + bc), 0.0, a + bc)
-    ib = 1.0 / b
-    ibc = ib / c  # 1 / (b c)
+    half = 0.5 * (a + bc)
+    d = eta - z_center  # the surface above the centre: x = d + s/2, s - x = s/2 - d
+    y = jnp.clip(half - jnp.abs(d), 0.0, half)  # x' (the lower half; 0 once dry or fully wet)
+    ibc = 1.0 / (b * c)
+    ib = c * ibc
     ibc6 = ibc / 6.0
-    k_b = c * c * (ib / 6.0) + 0.5 * (b - c)
-
-    def K(y):  # integral of the CDF of U(0, b) + U(0, c)
-        y = jnp.maximum(y, 0.0)
-        k_c = y * y * y * ibc6
-        k_mid = c * c * (ib / 6.0) + (y * y - c * y) * (0.5 * ib)
-        r = jnp.maximum(bc - y, 0.0)
-        k_top = k_b + (y - b) - (c * c * c - r * r * r) * ibc6
-        k_end = 0.5 * bc + (y - bc)
-        return jnp.where(y <= c, k_c, jnp.where(y <= b, k_mid, jnp.where(y <= bc, k_top, k_end)))
-
-    def G(y):  # CDF of U(0, b) + U(0, c)
-        y = jnp.clip(y, 0.0, bc)
-        r = bc - y
-        return jnp.where(y <= c, 0.5 * y * y * ibc, jnp.where(y <= b, (y - 0.5 * c) * ib, 1.0 - 0.5 * r * r * ibc))
-
-    # the last step stays a division: XLA then computes these once rather than fusing (and so
+    y2 = y * y
+    r = jnp.maximum(bc - y, 0.0)
+    r2 = r * r
+    y0 = jnp.maximum(y - a, 0.0)
+    y02 = y0 * y0
+    low, mid = y <= c, y <= b
+    # K(x') - K(x' - a) (integral of the CDF of U(0, b) + U(0, c))
+    k1 = jnp.where(low, y2 * y * ibc6,
+                   jnp.where(mid, c * c * (ib / 6.0) + (y2 - c * y) * (0.5 * ib), y - 0.5 * bc + r2 * r * ibc6))
+    k = k1 - y02 * y0 * ibc6
+    # G(x') - G(x' - a) (CDF of U(0, b) + U(0, c))
+    g = jnp.where(low, 0.5 * y2 * ibc, jnp.where(mid, (y - 0.5 * c) * ib, 1.0 - 0.5 * r2 * ibc)) - 0.5 * y02 * ibc
+    # one division of both: XLA then computes them in one loop, once, rather than fusing (and so
     # recomputing) them into each of their users
-    return jnp.clip((K(x) - K(x - a)) / a, 0.0, 1.0), (G(x) - G(x - a)) / a
+    out = jnp.stack([jnp.where(d <= 0.0, k, a - k), g]) / a
+    return jnp.clip(out[0], 0.0, 1.0), out[1]
 
 
 def blend_density(env: Environment, frac):
