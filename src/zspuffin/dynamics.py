@@ -307,7 +307,10 @@ def solve_mass_blocks(A, B, d, t6, t3):
     solved by ``solve_spd_ldl``. The same solution as ``solve_spd`` of the assembled matrix to
     round-off, in a fraction of its operations (tests/test_speed_paths.py)."""
     Bd = B / d
-    schur = A - sum(Bd[:, k:k + 1] * B[:, k][None, :] for k in range(3))
+    # the lower triangle entry by entry (XLA would recompute a whole (6, 6) result in each of
+    # the factorisation's users of one entry)
+    schur = [[A[i, j] - (Bd[i, 0] * B[j, 0] + Bd[i, 1] * B[j, 1] + Bd[i, 2] * B[j, 2]) if j <= i else None
+              for j in range(6)] for i in range(6)]
     x6 = solve_spd_ldl(schur, t6 - sum(Bd[:, k] * t3[k] for k in range(3)))
     x3 = (t3 - jnp.sum(B * x6[:, None], 0)) / d
     return jnp.concatenate([x6, x3])
