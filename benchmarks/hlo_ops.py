@@ -1,0 +1,120 @@
+"""Where a derivative's operations go: XLA's compiled HLO, counted per source line.
+
+    python benchmarks/hlo_ops.py [--model passive|full] [--batch B] [--top 30]
+
+Compiles one derivative (a single vehicle, or with ``--batch`` the batched passive kernel
+``zspuffin.batch.derivative_soa`` for B vehicles) with the persistent cache off, and counts the
+elementwise operations of the optimized HLO (each weighted by its element count, per vehicle)
+by the innermost zspuffin source line that produced them. XLA fuses cheap producers into each
+of their users, so a line whose count is several times its own arithmetic is being recomputed:
+that is how the sliced projections and the added-mass matrix of the batched kernel were found
+(docs/speed.md). Also prints XLA's own flop count, the number of fused loops and of dots.
+A count of operations, not of time: see docs/speed.md for what the time follows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import re
+
+os.environ["JAX_ENABLE_COMPILATION_CACHE"] = "false"  # a cached executable keeps stale metadata
+
+import zspuffin  # noqa: E402,F401  (sets XLA_FLAGS before JAX starts)
+
+ELEMENTWISE = {"add", "subtract", "multiply", "divide", "maximum", "minimum", "compare", "select", "abs", "sqrt",
+               "rsqrt", "negate", "exponential", "log", "power", "and", "or", "not", "clamp", "tanh", "sign", "floor",
+               "cosine", "sine", "atan2", "remainder", "round-nearest-even", "round-nearest-afz"}
+LINE = re.compile(r"^\s*(?:ROOT\s+)?%?[\w.\-]+ = \w+\[([\d,]*)\][^ ]* ([\w\-]+)\(")
+
+
+def compile_derivative(model: str, batch: int):
+    import jax
+    import jax.numpy as jnp
+
+    from zspuffin import load_vehicle, make_environment, make_state, zero_controls
+    from zspuffin.types import complete_state
+
+    over = {"wing_aero.model": "potential", "servos.model": "ideal"} if model == "passive" else {}
+    p, env, u = load_vehicle(overrides=over), make_environment(), zero_controls()
+    if batch:
+        from zspuffin.batch import derivative_soa, make_kernel
+
+        if model != "passive":
+            raise SystemExit("--batch needs --model passive (the batched kernel is the passive model's)")
+        sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, batch))
+        sb = complete_state(p, sb)
+        x = tuple(a.T for a in (sb.position_e, sb.quat_be, sb.velocity_b, sb.omega_b, sb.rotor_speed))
+        k = make_kernel(p, u, nb=1)
+        return jax.jit(lambda x: derivative_soa(p, env, k, x, 0.0)).lower(x).compile()
+    from zspuffin.dynamics import derivative
+
+    s = complete_state(p, make_state((0.0, 0.0, 0.05)))
+    return jax.jit(lambda s: derivative(p, env, s, u, 0.0)).lower(s).compile()
+
+
+def _table(txt: str, name: str) -> list[str]:
+    part = txt.split("\n" + name + "\n", 1)
+    return part[1].split("\n\n", 1)[0].splitlines() if len(part) == 2 else []
+
+
+def attribute(txt: str):
+    """Counter of elementwise operations (element-weighted) by 'file:function:line'."""
+    files = {int(a): b.strip('"') for a, b in (l.split(" ", 1) for l in _table(txt, "FileNames"))}
+    funcs = {int(a): b.strip('"') for a, b in (l.split(" ", 1) for l in _table(txt, "FunctionNames"))}
+    locs, frames = {}, {}
+    for l in _table(txt, "FileLocations"):
+        d = dict(re.findall(r"(\w+)=(\d+)", l))
+        locs[int(l.split(" ", 1)[0])] = (int(d["file_name_id"]), int(d["function_name_id"]), int(d["line"]))
+    for l in _table(txt, "StackFrames"):
+        d = dict(re.findall(r"(\w+)=(\d+)", l))
+        frames[int(l.split(" ", 1)[0])] = (int(d["file_location_id"]), int(d.get("parent_frame_id", 0)))
+    names = {}
+
+    def where(fid: int) -> str:
+        if fid not in names:
+            out, seen = "?", 0
+            while fid in frames and seen < 64:  # innermost first: the first frame in zspuffin
+                f, fn, line = locs[frames[fid][0]]
+                if "/zspuffin/" in files[f]:
+                    out = f"{files[f].rsplit('/zspuffin/', 1)[1]}:{funcs[fn]}:{line}"
+                    break
+                fid, seen = frames[fid][1], seen + 1
+            names[fid] = out
+        return names[fid]
+
+    count = collections.Counter()
+    for l in txt.splitlines():
+        m = LINE.match(l)
+        if not m or m.group(2) not in ELEMENTWISE:
+            continue
+        n = 1
+        for d in m.group(1).split(","):
+            n *= int(d) if d else 1
+        sf = re.search(r"stack_frame_id=(\d+)", l)
+        count[where(int(sf.group(1))) if sf else "?"] += n
+    return count
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", choices=("passive", "full"), default="full")
+    ap.add_argument("--batch", type=int, default=0, help="the batched passive kernel for this many vehicles")
+    ap.add_argument("--top", type=int, default=30)
+    args = ap.parse_args()
+    c = compile_derivative(args.model, args.batch)
+    txt = c.as_text()
+    per = max(args.batch, 1)
+    ca = c.cost_analysis()
+    ca = ca[0] if isinstance(ca, list) else ca
+    count = attribute(txt)
+    what = f"batched passive kernel, {args.batch} vehicles" if args.batch else f"{args.model} model, one vehicle"
+    print(f"derivative of the {what}, per vehicle: XLA flops {ca['flops'] / per:,.0f}, elementwise operations "
+          f"{sum(count.values()) / per:,.0f}; {txt.count(' fusion(')} fused loops, {txt.count(' dot(')} dots")
+    for k, v in count.most_common(args.top):
+        print(f"  {v / per:9,.0f}  {k}")
+
+
+if __name__ == "__main__":
+    main()
