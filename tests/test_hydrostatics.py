@@ -212,6 +212,17 @@ def test_fast_box_fraction_equals_the_reference_and_inclusion_exclusion():
     fm = box_wetted_fraction_fast(z, -h, w[:, 0], w[:, 1], w[:, 2])[0]
     ok = thick & (np.abs(np.abs(z) - s / 2) > 1e-4)
     np.testing.assert_allclose(np.asarray(d)[ok], ((np.asarray(fp) - np.asarray(fm)) / (2 * h))[ok], rtol=1e-5, atol=1e-5)
+    # automatic differentiation (trim's Newton steps use it) gives the density too, including
+    # with the centre exactly on the surface, where the lower and upper halves meet
+    import jax
+
+    zs = np.concatenate([[0.0, 0.0, 0.0], z[thick][:50]])
+    ws = np.concatenate([[[0.1, 0.05, 0.02], [0.02, 0.1, 0.05], [0.3, 0.0, 0.0]], w[thick][:50]])
+    share = lambda zz, ww: box_wetted_fraction_fast(zz, 0.0, ww[0], ww[1], ww[2])[0]
+    grad = jax.vmap(jax.grad(share))(jnp.asarray(zs), jnp.asarray(ws))  # d/dz = -d/d(eta)
+    dens = box_wetted_fraction_fast(zs, 0.0, ws[:, 0], ws[:, 1], ws[:, 2])[1]
+    np.testing.assert_allclose(-np.asarray(grad), dens, rtol=1e-12, atol=1e-12)
+    assert float(dens[0]) == pytest.approx(10.0)  # a 0.1 x 0.05 x 0.02 box at mid-height: 1 / 0.1
     # float32: bounded by its precision, including the thin plates
     f32, d32 = box_wetted_fraction_fast(*(jnp.asarray(a, jnp.float32) for a in (z, 0.0, w[:, 0], w[:, 1], w[:, 2])))
     assert np.max(np.abs(np.asarray(f32) - np.asarray(f_ref))) < 1e-6

@@ -230,7 +230,11 @@ def box_wetted_fraction_fast(z_center, eta, w0, w1, w2):
     bc = b + c
     half = 0.5 * (a + bc)
     d = eta - z_center  # the surface above the centre: x = d + s/2, s - x = s/2 - d
-    y = jnp.clip(half - jnp.abs(d), 0.0, half)  # x' (the lower half; 0 once dry or fully wet)
+    lower = d <= 0.0
+    # x' (the lower half; 0 once dry or fully wet): a select, not half - |d|, and no upper clip
+    # (y <= half already), so that the derivative is right at d = 0 too (JAX splits the
+    # derivative of a min, max or clip between the arguments where they tie)
+    y = jnp.maximum(jnp.where(lower, half + d, half - d), 0.0)
     ibc = 1.0 / (b * c)
     ib = c * ibc
     ibc6 = ibc / 6.0
@@ -248,7 +252,7 @@ def box_wetted_fraction_fast(z_center, eta, w0, w1, w2):
     g = jnp.where(low, 0.5 * y2 * ibc, jnp.where(mid, (y - 0.5 * c) * ib, 1.0 - 0.5 * r2 * ibc)) - 0.5 * y02 * ibc
     # one division of both: XLA then computes them in one loop, once, rather than fusing (and so
     # recomputing) them into each of their users
-    out = jnp.stack([jnp.where(d <= 0.0, k, a - k), g]) / a
+    out = jnp.stack([jnp.where(lower, k, a - k), g]) / a
     return jnp.clip(out[0], 0.0, 1.0), out[1]
 
 
