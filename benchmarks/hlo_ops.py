@@ -72,17 +72,17 @@ def attribute(txt: str):
         frames[int(l.split(" ", 1)[0])] = (int(d["file_location_id"]), int(d.get("parent_frame_id", 0)))
     names = {}
 
-    def where(fid: int) -> str:
-        if fid not in names:
-            out, seen = "?", 0
+    def where(frame: int) -> str:
+        if frame not in names:
+            out, fid, seen = "?", frame, 0
             while fid in frames and seen < 64:  # innermost first: the first frame in zspuffin
                 f, fn, line = locs[frames[fid][0]]
                 if "/zspuffin/" in files[f]:
                     out = f"{files[f].rsplit('/zspuffin/', 1)[1]}:{funcs[fn]}:{line}"
                     break
                 fid, seen = frames[fid][1], seen + 1
-            names[fid] = out
-        return names[fid]
+            names[frame] = out
+        return names[frame]
 
     count = collections.Counter()
     for l in txt.splitlines():
