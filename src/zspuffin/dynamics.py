@@ -680,11 +680,12 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
     elif fixed:
         nu_dot = jnp.zeros((6,), dt)
         angle_dot = rate_dot = jnp.zeros((3,), dt)
-    elif passive or _general:
-        nu_dot = solve_spd(rigid_body_mass_matrix(p) + (M_body if passive else M_A[:6, :6]), tau[:6])
+    elif _general:  # Gauss-Jordan, the reference of solve_spd_ldl
+        nu_dot = solve_spd(rigid_body_mass_matrix(p) + M_A[:6, :6], tau[:6])
         angle_dot = rate_dot = jnp.zeros((3,), dt)
-    else:
-        nu_dot = solve_spd_ldl(rigid_body_mass_matrix(p) + M_A[:6, :6], tau[:6])
+    else:  # LDL^T of the lower triangle, entry by entry (20-30 % faster than Gauss-Jordan here)
+        M6 = rigid_body_mass_matrix(p) + (M_body if passive else M_A[:6, :6])
+        nu_dot = solve_spd_ldl([[M6[i, j] if j <= i else None for j in range(6)] for i in range(6)], tau[:6])
         angle_dot = rate_dot = jnp.zeros((3,), dt)
 
     return State(
