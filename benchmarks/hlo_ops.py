@@ -48,10 +48,12 @@ def compile_derivative(model: str, batch: int):
         x = tuple(a.T for a in (sb.position_e, sb.quat_be, sb.velocity_b, sb.omega_b, sb.rotor_speed))
         k = make_kernel(p, u, nb=1)
         return jax.jit(lambda x: derivative_soa(p, env, k, x, 0.0)).lower(x).compile()
-    from zspuffin.dynamics import derivative
+    from zspuffin.dynamics import derivative_held, hold_controls
 
+    # as in a rollout: the held wing geometry is computed once per control step, outside the RK4
+    # stages, and enters as a value
     s = complete_state(p, make_state((0.0, 0.0, 0.05)))
-    return jax.jit(lambda s: derivative(p, env, s, u, 0.0)).lower(s).compile()
+    return jax.jit(lambda s, wg: derivative_held(p, env, s, wg, 0.0)).lower(s, hold_controls(p, u)).compile()
 
 
 def _table(txt: str, name: str) -> list[str]:

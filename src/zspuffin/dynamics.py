@@ -13,8 +13,9 @@ The rotor speeds are states too (components/rotor.py).
 
 The mass matrix (symmetric positive definite) is solved each evaluation: the 9x9 one of
 dynamic servos by eliminating the wing hinges (their block is diagonal) and LDL^T of the 6x6
-rest (``solve_mass_blocks``), the 6x6 one of the passive model by unrolled Gauss-Jordan. Entering elements take their added-mass momentum from the
-body (von Karman water entry, added_mass.entry_momentum); see docs/model.md.
+rest (``solve_mass_blocks``), the 6x6 one of the passive model by LDL^T (``solve_spd_ldl``).
+Entering elements take their added-mass momentum from the body (von Karman water entry,
+added_mass.entry_momentum); see docs/model.md.
 """
 
 from __future__ import annotations
