@@ -8,7 +8,8 @@ elementwise operations of the optimized HLO (each weighted by its element count,
 by the innermost zspuffin source line that produced them. XLA fuses cheap producers into each
 of their users, so a line whose count is several times its own arithmetic is being recomputed:
 that is how the sliced projections and the added-mass matrix of the batched kernel were found
-(docs/speed.md). Also prints XLA's own flop count, the number of fused loops and of dots.
+(docs/speed.md). Also prints XLA's own flop count, the number of fused loops and of dots;
+``--loops`` ranks the lines by the fused loops and dots they end instead.
 A count of operations, not of time: see docs/speed.md for what the time follows.
 """
 
@@ -62,7 +63,8 @@ def _table(txt: str, name: str) -> list[str]:
 
 
 def attribute(txt: str):
-    """Counter of elementwise operations (element-weighted) by 'file:function:line'."""
+    """Counters by 'file:function:line': elementwise operations (element-weighted), and fused
+    loops and dots (by the line of the instruction that names them)."""
     files = {int(a): b.strip('"') for a, b in (l.split(" ", 1) for l in _table(txt, "FileNames"))}
     funcs = {int(a): b.strip('"') for a, b in (l.split(" ", 1) for l in _table(txt, "FunctionNames"))}
     locs, frames = {}, {}
@@ -86,17 +88,22 @@ def attribute(txt: str):
             names[frame] = out
         return names[frame]
 
-    count = collections.Counter()
+    count, loops = collections.Counter(), collections.Counter()
     for l in txt.splitlines():
         m = LINE.match(l)
-        if not m or m.group(2) not in ELEMENTWISE:
+        if not m:
+            continue
+        sf = re.search(r"stack_frame_id=(\d+)", l)
+        key = where(int(sf.group(1))) if sf else "?"
+        if m.group(2) in ("fusion", "dot"):
+            loops[key] += 1
+        if m.group(2) not in ELEMENTWISE:
             continue
         n = 1
         for d in m.group(1).split(","):
             n *= int(d) if d else 1
-        sf = re.search(r"stack_frame_id=(\d+)", l)
-        count[where(int(sf.group(1))) if sf else "?"] += n
-    return count
+        count[key] += n
+    return count, loops
 
 
 def main():
@@ -104,16 +111,22 @@ def main():
     ap.add_argument("--model", choices=("passive", "full"), default="full")
     ap.add_argument("--batch", type=int, default=0, help="the batched passive kernel for this many vehicles")
     ap.add_argument("--top", type=int, default=30)
+    ap.add_argument("--loops", action="store_true", help="rank lines by the fused loops and dots they end")
     args = ap.parse_args()
     c = compile_derivative(args.model, args.batch)
     txt = c.as_text()
     per = max(args.batch, 1)
     ca = c.cost_analysis()
     ca = ca[0] if isinstance(ca, list) else ca
-    count = attribute(txt)
+    count, loops = attribute(txt)
     what = f"batched passive kernel, {args.batch} vehicles" if args.batch else f"{args.model} model, one vehicle"
     print(f"derivative of the {what}, per vehicle: XLA flops {ca['flops'] / per:,.0f}, elementwise operations "
           f"{sum(count.values()) / per:,.0f}; {txt.count(' fusion(')} fused loops, {txt.count(' dot(')} dots")
+    if args.loops:
+        print("  loops  operations  line")
+        for k, v in loops.most_common(args.top):
+            print(f"  {v:5d}  {count[k] / per:10,.0f}  {k}")
+        return
     for k, v in count.most_common(args.top):
         print(f"  {v / per:9,.0f}  {k}")
 
