@@ -1,7 +1,8 @@
 """Hydrostatics from volume elements against hand formulas and exact polyhedron slicing."""
 
-import numpy as np
+import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 from scipy.optimize import brentq
 from scipy.spatial import ConvexHull, HalfspaceIntersection
@@ -214,8 +215,6 @@ def test_fast_box_fraction_equals_the_reference_and_inclusion_exclusion():
     np.testing.assert_allclose(np.asarray(d)[ok], ((np.asarray(fp) - np.asarray(fm)) / (2 * h))[ok], rtol=1e-5, atol=1e-5)
     # automatic differentiation (trim's Newton steps use it) gives the density too, including
     # with the centre exactly on the surface, where the lower and upper halves meet
-    import jax
-
     zs = np.concatenate([[0.0, 0.0, 0.0], z[thick][:50]])
     ws = np.concatenate([[[0.1, 0.05, 0.02], [0.02, 0.1, 0.05], [0.3, 0.0, 0.0]], w[thick][:50]])
     share = lambda zz, ww: box_wetted_fraction_fast(zz, 0.0, ww[0], ww[1], ww[2])[0]
