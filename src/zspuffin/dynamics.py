@@ -32,6 +32,7 @@ from .frames import (
     matTvec,
     matvec,
     quat_derivative,
+    rotate_cos_sin,
 )
 from .types import (
     Controls,
@@ -93,12 +94,6 @@ def _pick_cos_sin(wing_angle, part):
     return _pick_angle(c, part, c[3])[..., None], _pick_angle(s, part, s[3])[..., None]
 
 
-def _rotate(v, axis, c, s):
-    """``frames.rotate_about_axis`` with the angle's cosine and sine given (..., 1)."""
-    d = jnp.sum(axis * v, axis=-1, keepdims=True)
-    return v * c + cross(axis, v) * s + axis * d * (1 - c)
-
-
 def wing_geometry(p: VehicleParams, wing_angle, throttle, command) -> Held:
     """Strip and rotor geometry with the wings at ``wing_angle`` (W1, W2, W3; rad)."""
     w = p.wings
@@ -106,10 +101,10 @@ def wing_geometry(p: VehicleParams, wing_angle, throttle, command) -> Held:
     # of theirs (a select chain, not a gather; three cosines, not one per strip: with dynamic
     # servos this runs in every derivative)
     cos_a, sin_a = _pick_cos_sin(wing_angle, w.part)
-    lever = _rotate(w.center0_b - w.hinge_b, w.hinge_axis_b, cos_a, sin_a)
+    lever = rotate_cos_sin(w.center0_b - w.hinge_b, w.hinge_axis_b, cos_a, sin_a)
     center = w.hinge_b + lever
-    chord = _rotate(w.chord_axis0_b, w.hinge_axis_b, cos_a, sin_a)
-    normal = _rotate(w.normal_axis0_b, w.hinge_axis_b, cos_a, sin_a)
+    chord = rotate_cos_sin(w.chord_axis0_b, w.hinge_axis_b, cos_a, sin_a)
+    normal = rotate_cos_sin(w.normal_axis0_b, w.hinge_axis_b, cos_a, sin_a)
     moving = (w.part < 3).astype(lever.dtype)[:, None]
     arm = moving * cross(w.hinge_axis_b, lever)
     # flat plate: m_n along the normal at mid-chord, I_p about the spanwise axis through it
@@ -123,8 +118,8 @@ def wing_geometry(p: VehicleParams, wing_angle, throttle, command) -> Held:
     ext = jnp.stack([jnp.concatenate([jac, z3], -1), jnp.concatenate([z6, dirs], -1)], 1)
     r = p.rotors
     cos_t, sin_t = _pick_cos_sin(wing_angle, r.part)
-    hub = r.hinge_b + _rotate(r.hub0_b - r.hinge_b, r.hinge_axis_b, cos_t, sin_t)
-    axis = _rotate(r.axis0_b, r.hinge_axis_b, cos_t, sin_t)
+    hub = r.hinge_b + rotate_cos_sin(r.hub0_b - r.hinge_b, r.hinge_axis_b, cos_t, sin_t)
+    axis = rotate_cos_sin(r.axis0_b, r.hinge_axis_b, cos_t, sin_t)
     return Held(center, chord, normal, arm, jac, ext, jnp.concatenate([center, chord, w.span_axis_b, normal], 0),
                 am.reshape(am.shape[0], 36), hub, axis, throttle, command)
 
@@ -685,8 +680,7 @@ def derivative_held(p: VehicleParams, env: Environment, state: State, wg: Held, 
         nu_dot = solve_spd(rigid_body_mass_matrix(p) + M_A[:6, :6], tau[:6])
         angle_dot = rate_dot = jnp.zeros((3,), dt)
     else:  # LDL^T of the lower triangle, entry by entry (20-30 % faster than Gauss-Jordan here)
-        M6 = rigid_body_mass_matrix(p) + (M_body if passive else M_A[:6, :6])
-        nu_dot = solve_spd_ldl([[M6[i, j] if j <= i else None for j in range(6)] for i in range(6)], tau[:6])
+        nu_dot = solve_spd_ldl(rigid_body_mass_matrix(p) + (M_body if passive else M_A[:6, :6]), tau[:6])
         angle_dot = rate_dot = jnp.zeros((3,), dt)
 
     return State(

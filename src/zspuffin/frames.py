@@ -155,8 +155,11 @@ def quat_derivative(q, omega_b):
 
 def rotate_about_axis(v, axis, angle):
     """Rodrigues rotation of vectors v (..., 3) about unit axes (..., 3) by angle (...)."""
-    c = jnp.cos(angle)[..., None]
-    s = jnp.sin(angle)[..., None]
+    return rotate_cos_sin(v, axis, jnp.cos(angle)[..., None], jnp.sin(angle)[..., None])
+
+
+def rotate_cos_sin(v, axis, c, s):
+    """``rotate_about_axis`` with the angle's cosine and sine given, (..., 1) each."""
     d = jnp.sum(axis * v, axis=-1, keepdims=True)
     return v * c + cross(axis, v) * s + axis * d * (1 - c)
 
