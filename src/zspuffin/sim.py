@@ -35,8 +35,12 @@ from .types import (
 # separate thunk with its own dispatch cost (~0.1-1 us), which dominates a single vehicle's RK4
 # step and the chunks of zspuffin.batch. The default threshold (1 KiB) leaves the physics loops
 # out; 8 MiB takes in a single vehicle's loop (~0.2 MB) and a batch chunk of a few hundred
-# vehicles, and leaves large batches to the thunk runtime. See docs/speed.md.
-XLA_CPU_BACKEND_OPTIONS = "xla_cpu_small_while_loop_byte_threshold=8388608"
+# vehicles, and leaves large batches to the thunk runtime. The second option (enabled by its
+# presence) runs XLA:CPU's multi-output fusion pass, off by default: sibling and producer-consumer
+# fusions that share operands become one loop with several outputs, so fewer intermediate
+# arrays are written and read back (+30 % for a batch chunk, +50 % for the full model's single
+# vehicle, measured 2026-12-15). See docs/speed.md.
+XLA_CPU_BACKEND_OPTIONS = "xla_cpu_small_while_loop_byte_threshold=8388608,xla_cpu_use_multi_output_fusion"
 # XLA:CPU (JAX 0.10) hands some dot and reduce fusions to its YNNPACK library; those are calls
 # the single-function path cannot contain, so they keep a loop out of it. An empty fusion-type
 # list turns them off (checked on JAX 0.10 only: XLA rejects flags it does not know).
