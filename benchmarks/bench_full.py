@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import argparse
 
-from common import batch_rate, compile_times, header, single_rate
+import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
+from zspuffin.batch import use_all_cores
+
+from common import batch_rate, compile_times, header, rollout_batch_rate, single_rate  # isort: skip
 
 FULL = {f"wings.{w}.strips": 8 for w in ("W1", "W2", "W3", "inner_left", "inner_right")}
 
@@ -24,22 +27,25 @@ def main():
     ap.add_argument("--single-seconds", type=float, default=5.0)
     ap.add_argument("--batch-seconds", type=float, default=0.1)
     args = ap.parse_args()
+    use_all_cores()  # before the first JAX computation (rollout_batch splits its batch over them)
     import jax.numpy as jnp
 
     cold, warm = compile_times(FULL)
     single = single_rate(FULL, args.single_seconds, args.repeats)
     quasi = single_rate({**FULL, "wing_aero.model": "quasi-steady"}, args.single_seconds, args.repeats)
     ideal = single_rate({**FULL, "servos.model": "ideal"}, args.single_seconds, args.repeats)
-    batch = {n: batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d)
-             for n, d in (("float64", jnp.float64), ("float32", jnp.float32))}
+    dtypes = (("float64", jnp.float64), ("float32", jnp.float32))
+    spread = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
+    batch = {n: batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
     print(header("full-model benchmark (40 strips, unsteady, dynamic servos)"))
     print(f"  first compilation, cold cache        {cold:8.2f} s")
     print(f"  first compilation, persistent cache  {warm:8.2f} s")
     print(f"  single vehicle, float64              {single:10,.0f} RK4 steps/s   (target >= 75,000)")
     print(f"  ... quasi-steady sections            {quasi:10,.0f} RK4 steps/s")
     print(f"  ... ideal servos (6x6)               {ideal:10,.0f} RK4 steps/s")
-    for name, v in batch.items():
-        print(f"  batch of {args.batch}, {name}             {v:10,.0f} vehicle-steps/s (target >= 500,000)")
+    for name in batch:
+        print(f"  batch of {args.batch}, {name}, rollout_batch   {spread[name]:10,.0f} vehicle-steps/s (target >= 500,000)")
+        print(f"  ... jit(vmap(rollout)), one device    {batch[name]:10,.0f} vehicle-steps/s")
 
 
 if __name__ == "__main__":

@@ -127,9 +127,26 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
     from zspuffin import Hold, rollout
 
     pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
-    f = jax.jit(jax.vmap(lambda st: rollout(pb, eb, st, Hold(), ub, seconds).final_state))
-    jax.block_until_ready(f(sb))
-    return batch * seconds / 1e-3 / best(lambda: jax.block_until_ready(f(sb)), repeats)
+    # params, environment and controls as arguments: closed over, they would be compiled in as
+    # constants, which XLA:CPU runs slower (a single-vehicle rollout about 3 times)
+    f = jax.jit(jax.vmap(lambda p, e, u, st: rollout(p, e, st, Hold(), u, seconds).final_state,
+                         in_axes=(None, None, None, 0)))
+    run = lambda: jax.block_until_ready(f(pb, eb, ub, sb))
+    run()
+    return batch * seconds / 1e-3 / best(run, repeats)
+
+
+def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype, chunk: int = 1) -> float:
+    """Vehicle-steps per second of zspuffin.batch.rollout_batch (any model; split over the CPU devices)."""
+    import jax
+
+    from zspuffin import Hold
+    from zspuffin.batch import rollout_batch
+
+    pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
+    run = lambda: jax.block_until_ready(rollout_batch(pb, eb, sb, Hold(), ub, seconds, chunk=chunk).final_state)
+    run()
+    return batch * seconds / 1e-3 / best(run, repeats)
 
 
 def passive_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:

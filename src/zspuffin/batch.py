@@ -15,6 +15,9 @@ per-vehicle operations, and there are no batched small matrix products. When JAX
 CPU devices (``use_all_cores()`` before the first computation) the batch is split over them
 with ``shard_map``, one core each. The same kernel with an empty batch shape is the single
 vehicle's passive derivative (:func:`passive_derivative`). See docs/speed.md.
+
+Any other model or controller: :func:`rollout_batch`, ``jax.vmap(rollout)``'s result with the
+batch split over the CPU devices and run one vehicle (or one vmapped chunk) at a time on each.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from .dynamics import (
     hold_controls,
     rigid_body_mass_matrix,
 )
-from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, rk4_step, steps_for
+from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, Trajectory, rk4_step, rollout, steps_for
 from .types import Controls, Environment, State, VehicleParams, complete_state, pytree
 
 CHUNK = 128  # vehicles per chunk of a device's share (see passive_rollout)
@@ -52,6 +55,17 @@ def use_all_cores(n: int | None = None):
     n = (os.cpu_count() or 1) if n is None else n
     jax.config.update("jax_num_cpu_devices", int(n))
     return n
+
+
+def _fit_devices(batch: int, devices: int | None):
+    """The CPU devices to split a batch over: at most ``devices``, as many as divide the batch."""
+    cpus = jax.devices("cpu")
+    n = len(cpus) if devices is None else devices
+    n = max(1, min(n, len(cpus)))
+    while batch % n:
+        n -= 1
+    return cpus[:n]
+
 
 
 # --------------------------------------------------------------------------- SoA helpers
@@ -410,16 +424,12 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
     x0 = tuple(a.T for a in (states.position_e, states.quat_be, states.velocity_b, states.omega_b, states.rotor_speed))
     run = partial(_run_chunks, chunk=chunk, n_ctrl=n_ctrl, sub=sub, sim_dt=sim_dt, ctrl_dt=ctrl_dt, record=record,
                   unroll=unroll)
-    cpus = jax.devices("cpu")
-    n_dev = len(cpus) if devices is None else devices
-    n_dev = max(1, min(n_dev, len(cpus)))
-    while batch % n_dev:
-        n_dev -= 1
-    if n_dev > 1:
+    cpus = _fit_devices(batch, devices)
+    if len(cpus) > 1:
         from jax.sharding import Mesh
         from jax.sharding import PartitionSpec as P
 
-        mesh = Mesh(np.array(cpus[:n_dev]), ("batch",))
+        mesh = Mesh(np.array(cpus), ("batch",))
         lead = P(None, "batch")
         run = jax.shard_map(run, mesh=mesh, in_specs=(P(), P(), P(), lead, lead, P()),
                             out_specs=(lead, P("batch"), P("batch"), P(None, None, "batch")), check_vma=False)
@@ -443,5 +453,55 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
     return BatchResult(final, status, t_fail, traj, times)
 
 
+# --------------------------------------------------------------------------- any model
+@partial(jax.jit, static_argnames=("controller", "duration", "sim_dt", "ctrl_dt", "unroll", "devices", "chunk",
+                                   "batched_params", "batched_inputs"))
+def rollout_batch(params: VehicleParams, env: Environment, states: State, controller, inputs, duration: float,
+                  sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, unroll: int = 1, devices: int | None = None,
+                  chunk: int = 1, batched_params: bool = False, batched_inputs: bool = False) -> Trajectory:
+    """``sim.rollout`` for a batch of initial states, any model and controller, on all cores.
+
+    ``states`` stacks the initial states on a leading axis; so do ``params`` with
+    ``batched_params`` and ``inputs`` with ``batched_inputs`` (otherwise they are shared). The
+    result is ``jax.vmap(rollout)``'s (a Trajectory whose leaves have the batch in front), to
+    round-off. The batch is split over ``devices`` CPU devices (default: all that JAX has, see
+    ``use_all_cores``, when they divide the batch); each device runs its share in chunks of
+    ``chunk`` vehicles one after the other. With ``chunk=1`` (the default) each vehicle is a
+    single-vehicle rollout, which runs as one compiled function (docs/speed.md): for the full
+    model this is faster than any vmapped chunk. Larger chunks vmap the chunk's vehicles.
+    The passive model has its own, faster batched kernel: ``passive_rollout``.
+    """
+    states = complete_state(params if not batched_params else jax.tree.map(lambda a: a[0], params), states)
+    batch = states.velocity_b.shape[0]
+    t0 = jnp.asarray(t0, states.position_e.dtype)
+
+    def one(p, u, s):
+        return rollout(p, env, s, controller, u, duration, sim_dt, ctrl_dt, t0, unroll=unroll)
+
+    def local(p, u, s):
+        b = s.velocity_b.shape[0]
+        c = chunk if 1 <= chunk <= b and b % chunk == 0 else b
+        own = (p if batched_params else None, u if batched_inputs else None, s)  # what is per vehicle
+        shared = lambda a, whole: whole if a is None else a
+        if c == 1:  # one vehicle at a time: the single-vehicle rollout itself
+            return jax.lax.map(lambda a: one(shared(a[0], p), shared(a[1], u), a[2]), own)
+        g = jax.vmap(one, in_axes=(0 if batched_params else None, 0 if batched_inputs else None, 0))
+        split = lambda a: a.reshape((b // c, c) + a.shape[1:])
+        out = jax.lax.map(lambda a: g(shared(a[0], p), shared(a[1], u), a[2]), jax.tree.map(split, own))
+        return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
+
+    cpus = _fit_devices(batch, devices)
+    run = local
+    if len(cpus) > 1:
+        from jax.sharding import Mesh
+        from jax.sharding import PartitionSpec as P
+
+        mesh = Mesh(np.array(cpus), ("batch",))
+        lead = P("batch")
+        run = jax.shard_map(local, mesh=mesh, in_specs=(lead if batched_params else P(), lead if batched_inputs else P(),
+                                                        lead), out_specs=lead, check_vma=False)
+    return run(params, inputs, states)
+
+
 __all__ = ["BatchResult", "Kernel", "derivative_soa", "make_kernel", "passive_derivative", "passive_rollout",
-           "use_all_cores"]
+           "rollout_batch", "use_all_cores"]
