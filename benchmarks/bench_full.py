@@ -5,7 +5,9 @@
 Full model: the shipped vehicle with 2 rotors (motor states), 5 wings of 8 strips each
 (W1, W2, W3 and the two inner wings; the shipped file has 8, 8, 6, 2, 2), unsteady section
 model with Wagner states and the lifting line, dynamic servos (9x9 mass matrix). Figures as
-in bench_passive.py: compilation, single vehicle, batch of 4096 in float64 and float32.
+in bench_passive.py: compilation, single vehicle, batch of 4096 in float64 and float32 (with
+``zspuffin.batch.rollout_batch``, one vehicle at a time on each CPU device, and jit(vmap(rollout))
+on one device).
 """
 
 from __future__ import annotations
@@ -43,9 +45,10 @@ def main():
     print(f"  single vehicle, float64              {single:10,.0f} RK4 steps/s   (target >= 75,000)")
     print(f"  ... quasi-steady sections            {quasi:10,.0f} RK4 steps/s")
     print(f"  ... ideal servos (6x6)               {ideal:10,.0f} RK4 steps/s")
-    for name in batch:
-        print(f"  batch of {args.batch}, {name}, rollout_batch   {spread[name]:10,.0f} vehicle-steps/s (target >= 500,000)")
-        print(f"  ... jit(vmap(rollout)), one device    {batch[name]:10,.0f} vehicle-steps/s")
+    for name, v in batch.items():
+        print(f"  batch of {args.batch}, {name}, rollout_batch   {spread[name]:10,.0f} vehicle-steps/s "
+              "(target >= 500,000)")
+        print(f"  ... jit(vmap(rollout)), one device    {v:10,.0f} vehicle-steps/s")
 
 
 if __name__ == "__main__":

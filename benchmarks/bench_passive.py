@@ -15,8 +15,10 @@ The passive model is the shipped vehicle with the wings as added mass and flat-p
   trailing axis, one CPU device per core) and jit(vmap(rollout)) with and without the XLA
   setting (the old path: without), in float64 and float32.
 
-"Old path" lines run in a fresh process with ZSPUFFIN_XLA_TUNING=0; the code changes of the
-passive derivative (no gathers, scatters or small dots) are in both.
+"Old path" lines run in a fresh process with ZSPUFFIN_XLA_TUNING=0, which turns off both of
+zspuffin's XLA:CPU settings (the small-loop threshold and multi-output fusion); the code changes
+of the passive derivative (no gathers, scatters or small dots) are in both. The multi-output
+fusion's own share was measured separately (docs/speed.md).
 """
 
 from __future__ import annotations

@@ -120,6 +120,12 @@ def _batch_setup(overrides: dict, batch: int, dtype):
     return to_dtype(p, dtype), to_dtype(env, dtype), to_dtype(u, dtype), to_dtype(sb, dtype)
 
 
+def _batch_run_rate(run, batch: int, seconds: float, repeats: int) -> float:
+    """Vehicle-steps per second (sim_dt 1 ms) of ``run``, after one call that compiles it."""
+    run()
+    return batch * seconds / 1e-3 / best(run, repeats)
+
+
 def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:
     """Vehicle-steps per second of jit(vmap(rollout)) over a batch of initial heights."""
     import jax
@@ -131,13 +137,12 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
     # constants, which XLA:CPU runs slower (a single-vehicle rollout about 3 times)
     f = jax.jit(jax.vmap(lambda p, e, u, st: rollout(p, e, st, Hold(), u, seconds).final_state,
                          in_axes=(None, None, None, 0)))
-    run = lambda: jax.block_until_ready(f(pb, eb, ub, sb))
-    run()
-    return batch * seconds / 1e-3 / best(run, repeats)
+    return _batch_run_rate(lambda: jax.block_until_ready(f(pb, eb, ub, sb)), batch, seconds, repeats)
 
 
 def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype, chunk: int = 1) -> float:
-    """Vehicle-steps per second of zspuffin.batch.rollout_batch (any model; split over the CPU devices)."""
+    """Vehicle-steps per second of zspuffin.batch.rollout_batch (any model; split over the CPU devices).
+    It returns the whole trajectory, every control step, where ``batch_rate`` keeps the final states."""
     import jax
 
     from zspuffin import Hold
@@ -145,8 +150,7 @@ def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int
 
     pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
     run = lambda: jax.block_until_ready(rollout_batch(pb, eb, sb, Hold(), ub, seconds, chunk=chunk).final_state)
-    run()
-    return batch * seconds / 1e-3 / best(run, repeats)
+    return _batch_run_rate(run, batch, seconds, repeats)
 
 
 def passive_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:
@@ -157,8 +161,7 @@ def passive_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int
 
     pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
     run = lambda: jax.block_until_ready(passive_rollout(pb, eb, sb, ub, seconds).final_state)
-    run()
-    return batch * seconds / 1e-3 / best(run, repeats)
+    return _batch_run_rate(run, batch, seconds, repeats)
 
 
 def header(title: str) -> str:

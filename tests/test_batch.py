@@ -6,6 +6,7 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from helpers import make_state
 from zspuffin.environment import make_environment
@@ -21,12 +22,17 @@ STATES = [make_state([0.0, 0.0, z], (r, th, 0.0), velocity=(0.1 * i, 0.0, -0.2))
           enumerate([(0.05, 0.0, 0.0), (-0.2, 0.2, -0.1), (0.3, -0.3, 0.4), (-0.6, 0.1, 0.9)])]
 
 
+def stack(items):
+    """A batch from a list of pytrees (leading axis)."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
+
+
 def run(params, state):
     return rollout(params, ENV, state, Hold(), U, 0.3).state
 
 
 def test_jit_vmap_over_initial_states_equals_a_loop():
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *STATES)
+    batch = stack(STATES)
     out = jax.jit(jax.vmap(lambda s: run(P0, s)))(batch)
     for i, s in enumerate(STATES):
         ref = run(P0, s)
@@ -38,7 +44,7 @@ def test_jit_vmap_over_parameters_equals_a_loop():
     masses = jnp.array([1.4, 1.61, 1.8])
     params = [jax.tree.map(lambda x: x, P0) for _ in masses]
     params = [type(P0)(**{**vars(p), "mass": m}) for p, m in zip(params, masses)]
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+    batch = stack(params)
     out = jax.jit(jax.vmap(lambda p: run(p, STATES[1])))(batch)
     for i, p in enumerate(params):
         ref = run(p, STATES[1])
@@ -87,44 +93,60 @@ def _assert_trees_close(out, ref, rtol=1e-12, atol=1e-13):
 
 def test_rollout_batch_equals_jit_vmap_of_rollout_per_vehicle_health_included():
     bad = make_state([0.0, 0.0, 0.1], velocity=(float("nan"), 0.0, 0.0))
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *STATES[:3], bad)
-    ref = jax.jit(jax.vmap(lambda s: rollout(P0, ENV, s, Hold(), U, 0.3)))(batch)
-    out = rollout_batch(P0, ENV, batch, Hold(), U, 0.3)  # one vehicle at a time
+    batch = stack(STATES[:3] + [bad])
+    ref = jax.jit(jax.vmap(lambda s: rollout(P0, ENV, s, Hold(), U, 0.3, t0=0.5)))(batch)
+    out = rollout_batch(P0, ENV, batch, Hold(), U, 0.3, t0=0.5)  # one vehicle at a time
     _assert_trees_close(out, ref)
+    assert float(out.time[0, 0]) == 0.5
     assert list(np.asarray(out.status)) == [STATUS_OK] * 3 + [STATUS_NONFINITE]
     assert float(jnp.abs(out.final_state.position_e[0, 2] - out.final_state.position_e[2, 2])) > 1e-3
 
 
-def test_rollout_batch_in_vmapped_chunks_over_parameters_equals_a_loop():
-    masses = jnp.array([1.4, 1.61, 1.8, 2.0])
-    params = [type(P0)(**{**vars(P0), "mass": m}) for m in masses]
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
-    states = jax.tree.map(lambda *xs: jnp.stack(xs), *([STATES[1]] * 4))
-    out = rollout_batch(batch, ENV, states, Hold(), U, 0.3, chunk=2, batched_params=True)
-    for i, p in enumerate(params):
-        _assert_trees_close(jax.tree.map(lambda a: a[i], out.state), run(p, STATES[1]))
+def test_rollout_batch_in_vmapped_chunks_over_parameters_and_inputs_equals_a_loop():
+    masses = [1.4, 1.61, 1.8]  # chunk 2 of 3 vehicles: a chunk of 2, then the remainder
+    params = [type(P0)(**{**vars(P0), "mass": jnp.asarray(m)}) for m in masses]
+    inputs = [type(U)(**{**vars(U), "wing_angle_rad": U.wing_angle_rad + 0.2 * k}) for k in range(3)]
+    states = stack([STATES[1]] * 3)
+    out = rollout_batch(stack(params), ENV, states, Hold(), stack(inputs), 0.3, chunk=2, batched_params=True,
+                        batched_inputs=True)
+    for k in range(3):
+        ref = rollout(params[k], ENV, STATES[1], Hold(), inputs[k], 0.3)
+        _assert_trees_close(jax.tree.map(lambda a, k=k: a[k], out), ref)
+
+
+def test_rollout_batch_rejects_a_batch_of_params_of_another_size():
+    with pytest.raises(ValueError, match="batched params must stack 4 vehicles"):
+        rollout_batch(stack([P0, P0]), ENV, stack(STATES), Hold(), U, 0.1, batched_params=True)
 
 
 TWO_DEVICES = r"""
 import zspuffin, jax, jax.numpy as jnp, numpy as np
 from zspuffin.batch import use_all_cores, passive_rollout, rollout_batch
 use_all_cores(2)
-from zspuffin import load_vehicle, make_environment, make_state, zero_controls, Hold
+from zspuffin import load_vehicle, make_environment, make_state, zero_controls, Hold, rollout
 assert len(jax.devices("cpu")) == 2
 p = load_vehicle(overrides={"wing_aero.model": "potential", "servos.model": "ideal"})
 env, u = make_environment(), zero_controls()
 states = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.4, 0.6, 8))
-for f in (lambda d: passive_rollout(p, env, states, u, 0.2, devices=d, chunk=2).final_state,
-          lambda d: rollout_batch(p, env, states, Hold(), u, 0.2, devices=d).final_state):
+ps = jax.vmap(lambda m: type(p)(**{**vars(p), "mass": m}))(jnp.linspace(1.4, 1.8, 8))
+us = jax.vmap(lambda a: type(u)(**{**vars(u), "wing_angle_rad": u.wing_angle_rad + a}))(jnp.linspace(0, 0.3, 8))
+vm = jax.jit(jax.vmap(lambda p, u, s: rollout(p, env, s, Hold(), u, 0.2)))
+cases = [(lambda d: passive_rollout(p, env, states, u, 0.2, devices=d, chunk=2).final_state, None),
+         (lambda d: rollout_batch(p, env, states, Hold(), u, 0.2, devices=d), None),
+         (lambda d: rollout_batch(ps, env, states, Hold(), us, 0.2, devices=d, chunk=2, batched_params=True,
+                                  batched_inputs=True), vm(ps, us, states))]
+for f, ref in cases:
     one, two = f(1), f(2)
     assert len(jax.tree.leaves(two)[0].sharding.device_set) == 2
-    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
+    for a, b, c in zip(jax.tree.leaves(one), jax.tree.leaves(two), jax.tree.leaves(one if ref is None else ref),
+                       strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(c, b, rtol=1e-12, atol=1e-13)
 print("ok")
 """
 
 
 def test_batches_split_over_two_cpu_devices_give_the_one_device_answer():
     # JAX's device count is fixed when its backend starts, so this runs in a fresh process
-    r = subprocess.run([sys.executable, "-c", TWO_DEVICES], capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-c", TWO_DEVICES], capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]

@@ -28,6 +28,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import PartitionSpec as P
 
 from . import environment as envm
 from .components.rotor import rotor_speed_derivative
@@ -49,7 +50,8 @@ TRIL_FLAT = np.array([6 * i + j for i, j in TRIL])
 def use_all_cores(n: int | None = None):
     """Give JAX one CPU device per core (call before the first JAX computation).
 
-    ``passive_rollout`` splits its batch over the CPU devices; JAX starts with one unless told.
+    ``passive_rollout`` and ``rollout_batch`` split their batch over the CPU devices; JAX starts
+    with one unless told.
     Returns the number asked for; has no effect once JAX's CPU backend is running.
     """
     n = (os.cpu_count() or 1) if n is None else n
@@ -57,15 +59,20 @@ def use_all_cores(n: int | None = None):
     return n
 
 
-def _fit_devices(batch: int, devices: int | None):
-    """The CPU devices to split a batch over: at most ``devices``, as many as divide the batch."""
+def _over_devices(run, batch: int, devices: int | None, in_specs, out_specs):
+    """``run`` split over at most ``devices`` CPU devices (default: all), as many as divide the
+    batch, with ``shard_map`` (specs name the batch axis "batch"); ``run`` itself on one."""
     cpus = jax.devices("cpu")
     n = len(cpus) if devices is None else devices
     n = max(1, min(n, len(cpus)))
     while batch % n:
         n -= 1
-    return cpus[:n]
+    if n == 1:
+        return run
+    from jax.sharding import Mesh
 
+    return jax.shard_map(run, mesh=Mesh(np.array(cpus[:n]), ("batch",)), in_specs=in_specs, out_specs=out_specs,
+                         check_vma=False)
 
 
 # --------------------------------------------------------------------------- SoA helpers
@@ -424,15 +431,9 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
     x0 = tuple(a.T for a in (states.position_e, states.quat_be, states.velocity_b, states.omega_b, states.rotor_speed))
     run = partial(_run_chunks, chunk=chunk, n_ctrl=n_ctrl, sub=sub, sim_dt=sim_dt, ctrl_dt=ctrl_dt, record=record,
                   unroll=unroll)
-    cpus = _fit_devices(batch, devices)
-    if len(cpus) > 1:
-        from jax.sharding import Mesh
-        from jax.sharding import PartitionSpec as P
-
-        mesh = Mesh(np.array(cpus), ("batch",))
-        lead = P(None, "batch")
-        run = jax.shard_map(run, mesh=mesh, in_specs=(P(), P(), P(), lead, lead, P()),
-                            out_specs=(lead, P("batch"), P("batch"), P(None, None, "batch")), check_vma=False)
+    lead = P(None, "batch")
+    run = _over_devices(run, batch, devices, in_specs=(P(), P(), P(), lead, lead, P()),
+                        out_specs=(lead, P("batch"), P("batch"), P(None, None, "batch")))
     # the wing angles, rates and Wagner states only enter the first health check (they are held)
     extra0 = (states.wing_angle.T, states.wing_rate.T, states.wagner.reshape(batch, -1).T)
     x, status, t_fail, xs = run(params, env, controls, x0, extra0, t0)
@@ -463,43 +464,36 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
 
     ``states`` stacks the initial states on a leading axis; so do ``params`` with
     ``batched_params`` and ``inputs`` with ``batched_inputs`` (otherwise they are shared). The
-    result is ``jax.vmap(rollout)``'s (a Trajectory whose leaves have the batch in front), to
-    round-off. The batch is split over ``devices`` CPU devices (default: all that JAX has, see
-    ``use_all_cores``, when they divide the batch); each device runs its share in chunks of
-    ``chunk`` vehicles one after the other. With ``chunk=1`` (the default) each vehicle is a
+    result is ``jax.vmap(rollout)``'s (a Trajectory whose leaves have the batch in front, every
+    control step included), to round-off. The batch is split over ``devices`` CPU devices
+    (default: all that JAX has, see ``use_all_cores``; as many as divide the batch); each device
+    runs its share in chunks of ``chunk`` vehicles one after the other (``jax.lax.map``; a last,
+    shorter chunk takes the remainder). With ``chunk=1`` (the default) each vehicle is a
     single-vehicle rollout, which runs as one compiled function (docs/speed.md): for the full
     model this is faster than any vmapped chunk. Larger chunks vmap the chunk's vehicles.
     The passive model has its own, faster batched kernel: ``passive_rollout``.
     """
-    states = complete_state(params if not batched_params else jax.tree.map(lambda a: a[0], params), states)
-    batch = states.velocity_b.shape[0]
+    if chunk < 1:
+        raise ValueError(f"chunk must be >= 1 (got {chunk})")
+    batch = jax.tree.leaves(states)[0].shape[0]
+    for name, tree, on in (("params", params, batched_params), ("inputs", inputs, batched_inputs)):
+        sizes = {a.shape[0] if a.ndim else None for a in jax.tree.leaves(tree)} if on else set()
+        if sizes and sizes != {batch}:
+            raise ValueError(f"batched {name} must stack {batch} vehicles on their leading axis, as the states "
+                             f"(leading sizes {sorted(sizes, key=str)})")
+    states = complete_state(jax.tree.map(lambda a: a[0], params) if batched_params else params, states)
     t0 = jnp.asarray(t0, states.position_e.dtype)
 
-    def one(p, u, s):
-        return rollout(p, env, s, controller, u, duration, sim_dt, ctrl_dt, t0, unroll=unroll)
-
     def local(p, u, s):
-        b = s.velocity_b.shape[0]
-        c = chunk if 1 <= chunk <= b and b % chunk == 0 else b
         own = (p if batched_params else None, u if batched_inputs else None, s)  # what is per vehicle
         shared = lambda a, whole: whole if a is None else a
-        if c == 1:  # one vehicle at a time: the single-vehicle rollout itself
-            return jax.lax.map(lambda a: one(shared(a[0], p), shared(a[1], u), a[2]), own)
-        g = jax.vmap(one, in_axes=(0 if batched_params else None, 0 if batched_inputs else None, 0))
-        split = lambda a: a.reshape((b // c, c) + a.shape[1:])
-        out = jax.lax.map(lambda a: g(shared(a[0], p), shared(a[1], u), a[2]), jax.tree.map(split, own))
-        return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
+        one = lambda a: rollout(shared(a[0], p), env, a[2], controller, shared(a[1], u), duration, sim_dt, ctrl_dt, t0,
+                                unroll=unroll)
+        return jax.lax.map(one, own, batch_size=None if chunk == 1 else chunk)
 
-    cpus = _fit_devices(batch, devices)
-    run = local
-    if len(cpus) > 1:
-        from jax.sharding import Mesh
-        from jax.sharding import PartitionSpec as P
-
-        mesh = Mesh(np.array(cpus), ("batch",))
-        lead = P("batch")
-        run = jax.shard_map(local, mesh=mesh, in_specs=(lead if batched_params else P(), lead if batched_inputs else P(),
-                                                        lead), out_specs=lead, check_vma=False)
+    lead = P("batch")
+    run = _over_devices(local, batch, devices, in_specs=(lead if batched_params else P(),
+                                                         lead if batched_inputs else P(), lead), out_specs=lead)
     return run(params, inputs, states)
 
 
