@@ -38,7 +38,7 @@ from .types import (
 # vehicles, and leaves large batches to the thunk runtime. The second option (enabled by its
 # presence) runs XLA:CPU's multi-output fusion pass, off by default: sibling and producer-consumer
 # fusions that share operands become one loop with several outputs, so fewer intermediate
-# arrays are written and read back (+30 % for a batch chunk, +50 % for the full model's single
+# arrays are written and read back (+30 % for a batch chunk, +25-50 % for the full model's single
 # vehicle, measured 2026-12-15). See docs/speed.md.
 XLA_CPU_BACKEND_OPTIONS = "xla_cpu_small_while_loop_byte_threshold=8388608,xla_cpu_use_multi_output_fusion"
 # XLA:CPU (JAX 0.10) hands some dot and reduce fusions to its YNNPACK library; those are calls
