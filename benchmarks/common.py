@@ -141,15 +141,16 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
 
 
 def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype, chunk: int = 1) -> float:
-    """Vehicle-steps per second of zspuffin.batch.rollout_batch (any model; split over the CPU devices).
-    It returns the whole trajectory, every control step, where ``batch_rate`` keeps the final states."""
+    """Vehicle-steps per second of zspuffin.batch.rollout_batch (any model; split over the CPU devices),
+    keeping the final states only (``record=False``), as ``batch_rate`` does."""
     import jax
 
     from zspuffin import Hold
     from zspuffin.batch import rollout_batch
 
     pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
-    run = lambda: jax.block_until_ready(rollout_batch(pb, eb, sb, Hold(), ub, seconds, chunk=chunk).final_state)
+    run = lambda: jax.block_until_ready(rollout_batch(pb, eb, sb, Hold(), ub, seconds, chunk=chunk,
+                                                          record=False).final_state)
     return _batch_run_rate(run, batch, seconds, repeats)
 
 

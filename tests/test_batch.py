@@ -100,6 +100,9 @@ def test_rollout_batch_equals_jit_vmap_of_rollout_per_vehicle_health_included():
     assert float(out.time[0, 0]) == 0.5
     assert list(np.asarray(out.status)) == [STATUS_OK] * 3 + [STATUS_NONFINITE]
     assert float(jnp.abs(out.final_state.position_e[0, 2] - out.final_state.position_e[2, 2])) > 1e-3
+    ends = rollout_batch(P0, ENV, batch, Hold(), U, 0.3, t0=0.5, record=False)  # the ends only
+    assert ends.state is None and ends.time is None and ends.controls is None
+    _assert_trees_close((ends.final_state, ends.status, ends.fail_time), (ref.final_state, ref.status, ref.fail_time))
 
 
 def test_rollout_batch_in_vmapped_chunks_over_parameters_and_inputs_equals_a_loop():

@@ -40,7 +40,7 @@ from .dynamics import (
     rigid_body_mass_matrix,
 )
 from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, Trajectory, rk4_step, rollout, steps_for
-from .types import Controls, Environment, State, VehicleParams, complete_state, pytree
+from .types import Controls, Environment, State, VehicleParams, complete_state, pytree, replace
 
 CHUNK = 128  # vehicles per chunk of a device's share (see passive_rollout)
 TRIL = [(i, j) for i in range(6) for j in range(i + 1)]  # the 6x6 lower triangle, row by row
@@ -456,10 +456,11 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
 
 # --------------------------------------------------------------------------- any model
 @partial(jax.jit, static_argnames=("controller", "duration", "sim_dt", "ctrl_dt", "unroll", "devices", "chunk",
-                                   "batched_params", "batched_inputs"))
+                                   "batched_params", "batched_inputs", "record"))
 def rollout_batch(params: VehicleParams, env: Environment, states: State, controller, inputs, duration: float,
                   sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, unroll: int = 1, devices: int | None = None,
-                  chunk: int = 1, batched_params: bool = False, batched_inputs: bool = False) -> Trajectory:
+                  chunk: int = 1, batched_params: bool = False, batched_inputs: bool = False,
+                  record: bool = True) -> Trajectory:
     """``sim.rollout`` for a batch of initial states, any model and controller, on all cores.
 
     ``states`` stacks the initial states on a leading axis; so do ``params`` with
@@ -471,7 +472,10 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     shorter chunk takes the remainder). With ``chunk=1`` (the default) each vehicle is a
     single-vehicle rollout, which runs as one compiled function (docs/speed.md): for the full
     model this is faster than any vmapped chunk. Larger chunks vmap the chunk's vehicles.
-    The passive model has its own, faster batched kernel: ``passive_rollout``.
+    The passive model has its own, faster batched kernel: ``passive_rollout``. With
+    ``record=False`` only the ends are kept (``time``, ``state``, ``controls`` and
+    ``ctrl_states`` are None; final states, controller states, status and fail time remain), so
+    a large batch over a long run does not hold every control step in memory.
     """
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1 (got {chunk})")
@@ -487,8 +491,11 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     def local(p, u, s):
         own = (p if batched_params else None, u if batched_inputs else None, s)  # what is per vehicle
         shared = lambda a, whole: whole if a is None else a
-        one = lambda a: rollout(shared(a[0], p), env, a[2], controller, shared(a[1], u), duration, sim_dt, ctrl_dt, t0,
-                                unroll=unroll)
+        def one(a):
+            traj = rollout(shared(a[0], p), env, a[2], controller, shared(a[1], u), duration, sim_dt, ctrl_dt, t0,
+                           unroll=unroll)
+            return traj if record else replace(traj, time=None, state=None, controls=None, ctrl_states=None)
+
         return jax.lax.map(one, own, batch_size=None if chunk == 1 else chunk)
 
     lead = P("batch")
