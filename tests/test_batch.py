@@ -27,6 +27,11 @@ def stack(items):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
 
 
+def _assert_trees_close(out, ref, rtol=1e-12, atol=1e-13):
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref), strict=True):
+        np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)
+
+
 def run(params, state):
     return rollout(params, ENV, state, Hold(), U, 0.3).state
 
@@ -35,9 +40,7 @@ def test_jit_vmap_over_initial_states_equals_a_loop():
     batch = stack(STATES)
     out = jax.jit(jax.vmap(lambda s: run(P0, s)))(batch)
     for i, s in enumerate(STATES):
-        ref = run(P0, s)
-        for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
-            np.testing.assert_allclose(a[i], b, rtol=1e-12, atol=1e-13)
+        _assert_trees_close(jax.tree.map(lambda a, i=i: a[i], out), run(P0, s))
 
 
 def test_jit_vmap_over_parameters_equals_a_loop():
@@ -47,9 +50,7 @@ def test_jit_vmap_over_parameters_equals_a_loop():
     batch = stack(params)
     out = jax.jit(jax.vmap(lambda p: run(p, STATES[1])))(batch)
     for i, p in enumerate(params):
-        ref = run(p, STATES[1])
-        for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
-            np.testing.assert_allclose(a[i], b, rtol=1e-12, atol=1e-13)
+        _assert_trees_close(jax.tree.map(lambda a, i=i: a[i], out), run(p, STATES[1]))
     # the parameter mattered
     assert float(jnp.abs(out.position_e[0, -1, 2] - out.position_e[2, -1, 2])) > 1e-3
 
@@ -84,11 +85,6 @@ def test_structural_errors_raise_at_trace_time():
         rollout(P0, ENV, STATES[0], Hold(), U, 0.1, 3e-3, 1e-2)
     with pytest.raises(ValueError, match="must be > 0"):
         rollout(P0, ENV, STATES[0], Hold(), U, 0.0)
-
-
-def _assert_trees_close(out, ref, rtol=1e-12, atol=1e-13):
-    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref), strict=True):
-        np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)
 
 
 def test_rollout_batch_equals_jit_vmap_of_rollout_per_vehicle_health_included():
@@ -141,10 +137,9 @@ cases = [(lambda d: passive_rollout(p, env, states, u, 0.2, devices=d, chunk=2).
 for f, ref in cases:
     one, two = f(1), f(2)
     assert len(jax.tree.leaves(two)[0].sharding.device_set) == 2
-    for a, b, c in zip(jax.tree.leaves(one), jax.tree.leaves(two), jax.tree.leaves(one if ref is None else ref),
-                       strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
-        np.testing.assert_allclose(c, b, rtol=1e-12, atol=1e-13)
+    for want in (one,) if ref is None else (one, ref):
+        for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(two), strict=True):
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-13)
 print("ok")
 """
 
