@@ -1,6 +1,6 @@
 """Where the time goes inside XLA's compiled code: samples of the instruction pointer, by loop.
 
-    python benchmarks/profile_jit.py [--model passive|full|batch] [--seconds S] [--top 15]
+    python benchmarks/profile_jit.py [--model passive|full|batch|full-batch] [--seconds S] [--top 15]
 
 A whole rollout runs as one compiled function on XLA:CPU (docs/speed.md), so a profiler sees
 one anonymous block of machine code. This script runs the rollout under Linux ``perf record``
@@ -43,7 +43,7 @@ MOVES = ("mov", "vmov", "add", "cmp", "inc", "lea", "j", "nop", "xchg", "data16"
 def child(model: str, seconds: float, out: str):
     """Compile the rollout, dump the executable anonymous mappings, run it (under perf)."""
     import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
-    from zspuffin.batch import passive_rollout, use_all_cores
+    from zspuffin.batch import passive_rollout, rollout_batch, use_all_cores
 
     use_all_cores(1)
     import jax
@@ -51,11 +51,15 @@ def child(model: str, seconds: float, out: str):
 
     from zspuffin import Hold, load_vehicle, make_environment, make_state, rollout, zero_controls
 
-    p = load_vehicle(overrides=FULL if model == "full" else PASSIVE)
+    p = load_vehicle(overrides=FULL if model.startswith("full") else PASSIVE)
     env, u = make_environment(), zero_controls()
     if model == "batch":
         states = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, 128))
         run = lambda: jax.block_until_ready(passive_rollout(p, env, states, u, seconds).final_state)
+    elif model == "full-batch":  # one chunk of rollout_batch's batched kernel (zspuffin.batch_full)
+        states = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, 32))
+        run = lambda: jax.block_until_ready(rollout_batch(p, env, states, Hold(), u, seconds, record=False,
+                                                          chunk=32).final_state)
     else:
         s = make_state((0.0, 0.0, 0.3))
         run = lambda: rollout(p, env, s, Hold(), u, seconds).status.block_until_ready()
@@ -73,7 +77,7 @@ def child(model: str, seconds: float, out: str):
         run()
 
 
-def report(out: str, top: int):
+def report(out: str, top: int, show: int = 0):
     script = subprocess.run(["perf", "script", "-i", os.path.join(out, "perf.data"), "-F", "ip"], capture_output=True,
                             text=True, check=True).stdout
     ips = collections.Counter(int(x, 16) for x in script.split())
@@ -110,8 +114,14 @@ def report(out: str, top: int):
             loops.append((prefix[i + 1] - prefix[j], sprefix[i + 1] - sprefix[j], a - base, i - j + 1, bound))
     # loops of at most 1,000 instructions: the outer loops (RK4 stages, steps) span everything
     print("\nhottest inner loops (offset of the back edge, instructions, share, scalar share, bound):")
-    for c, s, off, n, bound in sorted((x for x in loops if x[3] <= 1000), reverse=True)[:top]:
+    hottest = sorted((x for x in loops if x[3] <= 1000), reverse=True)
+    for c, s, off, n, bound in hottest[:top]:
         print(f"  {off:#8x} {n:6d} instr {pct(c):5.1f} %  scalar {pct(s):5.1f} %  {bound}")
+    for c, _, off, n, _ in hottest[:show]:  # the instructions of the hottest loops, with their samples
+        end = index[base + off]
+        print(f"\nloop at {off:#x} ({pct(c):.1f} %):")
+        for k in range(end - n + 1, end + 1):
+            print(f"  {ins[k][0] - base:#8x} {count[k]:6d}  {ins[k][1]}")
     blocks, start = [], 0
     for i, (_, t) in enumerate(ins):
         if t.startswith(("j", "ret")):
@@ -128,12 +138,13 @@ def report(out: str, top: int):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", choices=("passive", "full", "batch"), default="passive")
+    ap.add_argument("--model", choices=("passive", "full", "batch", "full-batch"), default="passive")
     ap.add_argument("--seconds", type=float, default=None, help="simulated seconds per run (default 20, 5, 2)")
     ap.add_argument("--top", type=int, default=15)
+    ap.add_argument("--show", type=int, default=0, help="print the instructions of this many hottest loops")
     ap.add_argument("--child", metavar="DIR", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    seconds = args.seconds or {"passive": 20.0, "full": 5.0, "batch": 2.0}[args.model]
+    seconds = args.seconds or {"passive": 20.0, "full": 5.0, "batch": 2.0, "full-batch": 0.5}[args.model]
     if args.child:
         return child(args.model, seconds, args.child)
     for tool in ("perf", "objdump"):
@@ -143,7 +154,7 @@ def main():
         subprocess.run(["perf", "record", "-q", "-e", "cpu-clock", "-F", "10000", "-o", os.path.join(out, "perf.data"),
                         sys.executable, os.path.abspath(__file__), "--model", args.model, "--seconds", str(seconds),
                         "--child", out], check=True, env=dict(os.environ, JAX_ENABLE_COMPILATION_CACHE="false"))
-        report(out, args.top)
+        report(out, args.top, args.show)
 
 
 if __name__ == "__main__":

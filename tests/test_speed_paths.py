@@ -249,3 +249,118 @@ def test_recorded_trajectory_is_the_stepped_states_controls_and_controller_state
         for i in range(round(ctrl_dt / sim_dt)):
             s = physics_step(P, CALM, s, u, t0 + k * ctrl_dt + i * sim_dt, sim_dt)
     assert tr.controls.throttle.shape == (n + 1, 2) and tr.ctrl_states["n"].dtype == jnp.int32
+
+
+# --------------------------------------------------------------------------- batched full model
+def _with_box_pod(overrides, cell_model):
+    """The shipped vehicle plus a box-celled pod under the fuselage (the kernel's hull-cell terms)."""
+    import copy
+
+    from zspuffin.params import apply_overrides, read_vehicle_toml, vehicle_from_dict
+
+    raw = apply_overrides(copy.deepcopy(read_vehicle_toml()), overrides, "<test>")
+    u = lambda v, unit: {"value": v, "unit": unit, "source": "estimate"}
+    raw["hull"]["pod"] = {"shape": "box", "center": u([0.05, 0.0, -0.06], "m"), "size": u([0.08, 0.04, 0.03], "m")}
+    raw["hull"]["cell_model"] = cell_model
+    return vehicle_from_dict(raw, "<test pod>")
+
+
+def _random_states(p, n, seed):
+    """States around the surface: any attitude, moving, rotors and wings turning, Wagner states set."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        q = rng.normal(size=4)
+        s = complete_state(p, make_state(tuple(rng.normal(0.0, 0.05, 3))))
+        out.append(replace(s, quat_be=jnp.asarray(q / np.linalg.norm(q)), velocity_b=jnp.asarray(rng.normal(size=3)),
+                           omega_b=jnp.asarray(rng.normal(size=3)), rotor_speed=jnp.asarray(rng.uniform(-200, 900, 2)),
+                           wing_angle=jnp.asarray(rng.uniform(-1.0, 1.0, 3)), wing_rate=jnp.asarray(rng.normal(0, 5, 3)),
+                           wagner=jnp.asarray(rng.normal(0.0, 0.3, s.wagner.shape))))
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *out)
+
+
+FULL_CASES = [  # every branch of the kernel: wing models, servo models, mounts, hull cells, waves
+    ({}, "free", ROUGH, None),
+    ({"wing_aero.model": "quasi-steady", "servos.model": "ideal"}, "free", CALM, None),
+    ({"wing_aero.model": "potential"}, "fixed", ROUGH, None),
+    ({"wing_aero.model": "paper-averaged", "servos.model": "ideal"}, "fixed", ROUGH, None),
+    ({"wing_aero.model": "paper-averaged"}, "free", CALM, "linear"),
+    ({"wing_aero.model": "potential", "servos.model": "ideal"}, "free", ROUGH, "box-exact"),
+]
+
+
+@pytest.mark.parametrize("overrides, mount, env, cells", FULL_CASES,
+                         ids=["unsteady-dynamic", "quasi-ideal", "potential-dynamic-fixed", "paper-ideal-fixed",
+                              "paper-dynamic-linear-cells", "potential-ideal-box-cells"])
+def test_batched_full_kernel_matches_derivative_held(overrides, mount, env, cells):
+    from zspuffin.batch_full import full_derivative
+
+    p = load_vehicle(overrides=overrides) if cells is None else _with_box_pod(overrides, cells)
+    p = replace(p, mount=mount)
+    states = _random_states(p, 5, seed=len(overrides) + 7 * (cells is not None))
+    rng = np.random.default_rng(1)
+    controls = Controls(jnp.asarray(rng.uniform(-1, 1, (5, 3))), jnp.asarray(rng.uniform(0, 1, (5, 2))))
+
+    def ref(s, u):
+        if p.servo_model == "ideal":  # the angles follow the commands (sim.physics_step)
+            s = replace(s, wing_angle=u.wing_angle_rad, wing_rate=jnp.zeros(3))
+        return derivative_held(p, env, s, hold_controls(p, u), 0.3)
+
+    want = jax.vmap(ref)(states, controls)
+    got = full_derivative(p, env, states, controls, 0.3)
+    for name in vars(want):
+        w, g = np.asarray(getattr(want, name)), np.asarray(getattr(got, name))
+        np.testing.assert_allclose(g, w, rtol=1e-10, atol=1e-12 * (1.0 + np.abs(w).max()), err_msg=name)
+    assert np.abs(np.asarray(want.wing_rate)).max() > 1.0 or p.servo_model == "ideal"  # the hinge terms are in play
+
+
+def test_batched_full_rollout_with_a_cpg_matches_vmap_of_rollout_health_included():
+    from zspuffin.batch import rollout_batch
+    from zspuffin.control.gaits import CPGController, cpg_inputs, load_cpg_config
+
+    p = load_vehicle()
+    cfg = load_cpg_config()
+    ctrl = CPGController(cfg.period_s)
+    gaits = [[(0.0, "forward")], [(0.0, "forward"), (0.1, "yaw-w1")], [(0.0, "roll")], [(0.0, "pitch")],
+             [(0.0, "forward")]]
+    inputs = jax.tree.map(lambda *xs: jnp.stack(xs), *[cpg_inputs(cfg, g, length=2) for g in gaits])
+    bad = make_state((0.0, 0.0, -0.2), (0.0, 0.0, 0.0), (float("nan"), 0.0, 0.0))
+    rising = make_state((0.0, 0.0, 0.3), (0.0, 0.0, 0.0), (0.0, 0.0, 30.0))  # leaves the bounds above
+    states = _batch([STATES[1], STATES[2], bad, rising, STATES[3]])
+    env = replace(ROUGH, bounds_z=jnp.asarray([-1.0, 5.0]))
+    ref = jax.jit(jax.vmap(lambda s, u: rollout(p, env, s, ctrl, u, 0.3, ctrl_dt=cfg.period_s, t0=0.2)))(states, inputs)
+    out = rollout_batch(p, env, states, ctrl, inputs, 0.3, ctrl_dt=cfg.period_s, t0=0.2, batched_inputs=True,
+                        method="soa", chunk=5)
+    np.testing.assert_array_equal(np.asarray(out.status), np.asarray(ref.status))
+    assert list(np.asarray(out.status)) == [STATUS_OK, STATUS_OK, STATUS_NONFINITE, 2, STATUS_OK]
+    _close(out.fail_time, ref.fail_time, 1e-12, 1e-12)
+    _close((out.time, out.controls, out.ctrl_states), (ref.time, ref.controls, ref.ctrl_states), 1e-9, 1e-9)
+    _close((out.state, out.final_state, out.final_ctrl_state), (ref.state, ref.final_state, ref.final_ctrl_state),
+           1e-8, 1e-9)
+    assert float(np.abs(np.asarray(out.state.wing_angle[0])).max()) > 0.1  # the wings flapped
+    ends = rollout_batch(p, env, states, ctrl, inputs, 0.3, ctrl_dt=cfg.period_s, t0=0.2, batched_inputs=True,
+                         method="soa", chunk=5, record=False)
+    assert ends.state is None and ends.controls is None
+    _close((ends.final_state, ends.status), (out.final_state, out.status), 0, 0)
+
+
+def test_batched_full_rollout_in_chunks_and_float32():
+    from zspuffin.batch import rollout_batch
+
+    p = load_vehicle()
+    states = _batch(STATES)
+    u = Controls(jnp.array([0.3, -0.2, 0.5]), jnp.array([0.6, 0.5]))
+    whole = rollout_batch(p, CALM, states, Hold(), u, 0.2, method="soa", chunk=4)
+    chunked = rollout_batch(p, CALM, states, Hold(), u, 0.2, method="soa", chunk=2)
+    _close(chunked, whole, 1e-12, 1e-14)  # (round-off: the two compile to different vector code)
+    ref = rollout_batch(p, CALM, states, Hold(), u, 0.2, method="map")
+    _close(whole, ref, 1e-9, 1e-9)
+    lo = rollout_batch(to_dtype(p, jnp.float32), to_dtype(CALM, jnp.float32), to_dtype(states, jnp.float32), Hold(),
+                       to_dtype(u, jnp.float32), 0.2, method="soa", record=False)
+    assert lo.final_state.velocity_b.dtype == jnp.float32
+    _close(lo.final_state, whole.final_state, 2e-3, 2e-3)
+    ideal = load_vehicle(overrides={"servos.model": "ideal"})  # the wing angles follow the commands
+    _close(rollout_batch(ideal, ROUGH, states, Hold(), u, 0.1, method="soa"),
+           rollout_batch(ideal, ROUGH, states, Hold(), u, 0.1, method="map"), 1e-9, 1e-9)
+    with pytest.raises(ValueError, match="method"):
+        rollout_batch(p, CALM, states, Hold(), u, 0.2, method="fast")

@@ -39,7 +39,16 @@ from .dynamics import (
     hold_controls,
     rigid_body_mass_matrix,
 )
-from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, Trajectory, rk4_step, rollout, steps_for
+from .sim import (
+    STATUS_NONFINITE,
+    STATUS_OK,
+    STATUS_OUT_OF_BOUNDS,
+    Trajectory,
+    check_controller_rate,
+    rk4_step,
+    rollout,
+    steps_for,
+)
 from .types import Controls, Environment, State, VehicleParams, complete_state, pytree, replace
 
 CHUNK = 128  # vehicles per chunk of a device's share (see passive_rollout)
@@ -474,27 +483,39 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
 
 # --------------------------------------------------------------------------- any model
 @partial(jax.jit, static_argnames=("controller", "duration", "sim_dt", "ctrl_dt", "unroll", "devices", "chunk",
-                                   "batched_params", "batched_inputs", "record"))
+                                   "batched_params", "batched_inputs", "record", "method"))
 def rollout_batch(params: VehicleParams, env: Environment, states: State, controller, inputs, duration: float,
                   sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, unroll: int = 1, devices: int | None = None,
-                  chunk: int = 1, batched_params: bool = False, batched_inputs: bool = False,
-                  record: bool = True) -> Trajectory:
+                  chunk: int | None = None, batched_params: bool = False, batched_inputs: bool = False,
+                  record: bool = True, method: str = "auto") -> Trajectory:
     """``sim.rollout`` for a batch of initial states, any model and controller, on all cores.
 
     ``states`` stacks the initial states on a leading axis; so do ``params`` with
     ``batched_params`` and ``inputs`` with ``batched_inputs`` (otherwise they are shared). The
     result is ``jax.vmap(rollout)``'s (a Trajectory whose leaves have the batch in front, every
     control step included), to round-off. The batch is split over ``devices`` CPU devices
-    (default: all that JAX has, see ``use_all_cores``; as many as divide the batch); each device
-    runs its share in chunks of ``chunk`` vehicles one after the other (``jax.lax.map``; a last,
-    shorter chunk takes the remainder). With ``chunk=1`` (the default) each vehicle is a
-    single-vehicle rollout, which runs as one compiled function (docs/speed.md): for the full
-    model this is faster than any vmapped chunk. Larger chunks vmap the chunk's vehicles.
-    The passive model has its own, faster batched kernel: ``passive_rollout``. With
+    (default: all that JAX has, see ``use_all_cores``; as many as divide the batch), and each
+    device runs its share in chunks of ``chunk`` vehicles one after the other. ``method``:
+
+    * ``"soa"``: the batched kernel of ``zspuffin.batch_full`` (the vehicles of a chunk side by
+      side, batch last, the controller vmapped over them; ``chunk`` default 128, a share that it
+      does not divide runs whole). Shared params only.
+    * ``"map"``: ``jax.lax.map`` over the vehicles (``chunk`` default 1: each vehicle is a
+      single-vehicle rollout, which runs as one compiled function, docs/speed.md; larger chunks
+      vmap the chunk's vehicles, a last, shorter chunk takes the remainder).
+    * ``"auto"`` (default): ``"soa"`` unless ``batched_params``.
+
+    The passive model with held controls has its own batched kernel: ``passive_rollout``. With
     ``record=False`` only the ends are kept (``time``, ``state``, ``controls`` and
     ``ctrl_states`` are None; final states, controller states, status and fail time remain), so
     a large batch over a long run does not hold every control step in memory.
     """
+    if method not in ("auto", "soa", "map"):
+        raise ValueError(f"method must be 'auto', 'soa' or 'map' (got {method!r})")
+    if method == "soa" and batched_params:
+        raise ValueError("method 'soa' needs shared params (batched_params=False); use method 'map'")
+    method = ("map" if batched_params else "soa") if method == "auto" else method
+    chunk = (CHUNK if method == "soa" else 1) if chunk is None else chunk
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1 (got {chunk})")
     batch = jax.tree.leaves(states)[0].shape[0]
@@ -505,6 +526,13 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
                              f"(leading sizes {sorted(sizes, key=str)})")
     states = complete_state(jax.tree.map(lambda a: a[0], params) if batched_params else params, states)
     t0 = jnp.asarray(t0, states.position_e.dtype)
+    if method == "soa":
+        from .batch_full import soa_rollout_batch
+
+        n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
+        check_controller_rate(controller, ctrl_dt)
+        return soa_rollout_batch(params, env, states, controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0,
+                                 batched_inputs, record, unroll, devices, chunk, _over_devices)
 
     def local(p, u, s):
         own = (p if batched_params else None, u if batched_inputs else None, s)  # what is per vehicle

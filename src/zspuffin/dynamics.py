@@ -299,21 +299,24 @@ def solve_spd_ldl(M, b, rows: bool = False):
     return x if rows else jnp.stack(x)
 
 
-def solve_mass_blocks(A, B, d, t6, t3):
+def solve_mass_blocks(A, B, d, t6, t3, rows: bool = False):
     """Solve [[A, B], [B^T, diag(d)]] [x6; x3] = [t6; t3] for the 9x9 mass matrix of the body
     (A, 6x6) and the three wing hinges, whose block is diagonal (d, (3,)): every strip and rotor
     rides on one wing, so no term couples two hinges. The hinge rates are eliminated first
     (Schur complement A - B diag(1/d) B^T, SPD like the whole matrix), then the 6x6 system is
     solved by ``solve_spd_ldl``. The same solution as ``solve_spd`` of the assembled matrix to
-    round-off, in a fraction of its operations (tests/test_speed_paths.py)."""
-    Bd = B / d
+    round-off, in a fraction of its operations (tests/test_speed_paths.py). Written entry by
+    entry, so that A[i][j], B[i][k], d[k], t6[i], t3[k] may also be separate arrays of a batch
+    (``rows``: the solution is then a list of its nine entries)."""
+    Bd = [[B[i][k] / d[k] for k in range(3)] for i in range(6)]
     # the lower triangle entry by entry (XLA would recompute a whole (6, 6) result in each of
     # the factorisation's users of one entry)
-    schur = [[A[i, j] - (Bd[i, 0] * B[j, 0] + Bd[i, 1] * B[j, 1] + Bd[i, 2] * B[j, 2]) if j <= i else None
+    schur = [[A[i][j] - (Bd[i][0] * B[j][0] + Bd[i][1] * B[j][1] + Bd[i][2] * B[j][2]) if j <= i else None
               for j in range(6)] for i in range(6)]
-    x6 = solve_spd_ldl(schur, t6 - sum(Bd[:, k] * t3[k] for k in range(3)))
-    x3 = (t3 - jnp.sum(B * x6[:, None], 0)) / d
-    return jnp.concatenate([x6, x3])
+    rhs = [t6[i] - (Bd[i][0] * t3[0] + Bd[i][1] * t3[1] + Bd[i][2] * t3[2]) for i in range(6)]
+    x6 = solve_spd_ldl(schur, rhs, rows=True)
+    x3 = [(t3[k] - sum(B[i][k] * x6[i] for i in range(6))) / d[k] for k in range(3)]
+    return x6 + x3 if rows else jnp.stack(x6 + x3)
 
 
 @pytree

@@ -87,12 +87,23 @@ def _angle(y, x):
     return jnp.where(zero, 0.0, atan2(jnp.where(zero, 0.0, y), jnp.where(zero, 1.0, x)))
 
 
+def _wagner_sum(z):
+    """Sum of the Wagner states: z (..., 2), or a tuple of them (the batched kernel's rows)."""
+    if not isinstance(z, (tuple, list)):
+        return jnp.sum(z, -1)
+    out = z[0]
+    for zj in z[1:]:
+        out = out + zj
+    return out
+
+
 def lag_circulation(wa: WingAero, U, q_geo, z, rho, mu, chord):
     """Circulation (m^2/s) of the lagged upwash held in the Wagner states (for the lifting line).
 
-    The lagged upwash sets the incidence; the speed is the current one, |(U, q_geo)|.
+    The lagged upwash sets the incidence; the speed is the current one, |(U, q_geo)|. ``z`` is
+    (..., 2) or a pair of arrays shaped like U (as in ``section_loads``).
     """
-    q_lag = jnp.sum(z, -1) / jnp.sum(wa.wagner_a)
+    q_lag = _wagner_sum(z) / jnp.sum(wa.wagner_a)
     v = jnp.sqrt(U * U + q_geo * q_geo + EPS_SPEED**2)
     cl, _, _ = polar_coefficients(wa.polar, _angle(q_lag, U), rho * v * chord / mu)
     return 0.5 * v * chord * cl
@@ -102,15 +113,20 @@ def section_loads(wa: WingAero, model: str, U, w, alpha_dot, w_ind, z, rho, mu, 
     """Circulatory and suction loads of strips and the rates of their Wagner states.
 
     Returns (F_n, F_c, M_p, z_dot): force along the strip normal and along the chord (towards
-    the leading edge), nose-up moment about mid-chord (N, N m), and dz/dt (m/s^2).
+    the leading edge), nose-up moment about mid-chord (N, N m), and dz/dt (m/s^2). The Wagner
+    states ``z`` are (S, 2), or a pair of arrays shaped like U (then so is z_dot).
     """
     b = 0.5 * chord
     v1 = b * alpha_dot
     q = -w + 0.5 * v1 + w_ind
     a, bj = wa.wagner_a, wa.wagner_b
     v_rel = jnp.sqrt(U * U + q * q + EPS_SPEED**2)
-    z_dot = (2.0 * v_rel / chord)[:, None] * bj * (a * q[:, None] - z)
-    q_e = q if model == "quasi-steady" else (1.0 - jnp.sum(a)) * q + jnp.sum(z, -1)
+    rate = 2.0 * v_rel / chord
+    if isinstance(z, (tuple, list)):
+        z_dot = tuple(rate * bj[j] * (a[j] * q - z[j]) for j in range(len(z)))
+    else:
+        z_dot = rate[:, None] * bj * (a * q[:, None] - z)
+    q_e = q if model == "quasi-steady" else (1.0 - jnp.sum(a)) * q + _wagner_sum(z)
     ve = jnp.sqrt(U * U + q_e * q_e + EPS_SPEED**2)
     cl, cd, cm = polar_coefficients(wa.polar, _angle(q_e, U), rho * v_rel * chord / mu)
     qs = 0.5 * rho * (U * U + q * q) * chord * width
