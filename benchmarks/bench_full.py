@@ -5,9 +5,10 @@
 Full model: the shipped vehicle with 2 rotors (motor states), 5 wings of 8 strips each
 (W1, W2, W3 and the two inner wings; the shipped file has 8, 8, 6, 2, 2), unsteady section
 model with Wagner states and the lifting line, dynamic servos (9x9 mass matrix). Figures as
-in bench_passive.py: compilation, single vehicle, batch of 4096 in float64 and float32 (with
-``zspuffin.batch.rollout_batch``, one vehicle at a time on each CPU device, and jit(vmap(rollout))
-on one device).
+in bench_passive.py: compilation, single vehicle, batch of 4096 in float64 and float32 with
+``zspuffin.batch.rollout_batch`` (its default, the batched kernel of ``zspuffin.batch_full`` in
+chunks on each CPU device; and ``method="map"``, one single-vehicle rollout at a time on each),
+and jit(vmap(rollout)) on one device.
 """
 
 from __future__ import annotations
@@ -37,7 +38,9 @@ def main():
     quasi = single_rate({**FULL, "wing_aero.model": "quasi-steady"}, args.single_seconds, args.repeats)
     ideal = single_rate({**FULL, "servos.model": "ideal"}, args.single_seconds, args.repeats)
     dtypes = (("float64", jnp.float64), ("float32", jnp.float32))
-    spread = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
+    soa = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
+    spread = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d, method="map")
+              for n, d in dtypes}
     batch = {n: batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
     print(header("full-model benchmark (40 strips, unsteady, dynamic servos)"))
     print(f"  first compilation, cold cache        {cold:8.2f} s")
@@ -46,8 +49,9 @@ def main():
     print(f"  ... quasi-steady sections            {quasi:10,.0f} RK4 steps/s")
     print(f"  ... ideal servos (6x6)               {ideal:10,.0f} RK4 steps/s")
     for name, v in batch.items():
-        print(f"  batch of {args.batch}, {name}, rollout_batch   {spread[name]:10,.0f} vehicle-steps/s "
+        print(f"  batch of {args.batch}, {name}, rollout_batch   {soa[name]:10,.0f} vehicle-steps/s "
               "(target >= 500,000)")
+        print(f"  ... method='map' (one at a time)      {spread[name]:10,.0f} vehicle-steps/s")
         print(f"  ... jit(vmap(rollout)), one device    {v:10,.0f} vehicle-steps/s")
 
 

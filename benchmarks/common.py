@@ -42,9 +42,9 @@ def _env(extra: dict | None) -> dict:
     env = dict(os.environ)
     env.update(extra or {})
     if env.get("ZSPUFFIN_XLA_TUNING") == "0":
-        from zspuffin.sim import XLA_CPU_BACKEND_OPTIONS, XLA_CPU_FLAGS_JAX_0_10
+        from zspuffin.sim import XLA_CPU_FLAGS_JAX_0_10, xla_cpu_backend_options
         flags = env.get("XLA_FLAGS", "").split()
-        added = {"--xla_backend_extra_options=" + XLA_CPU_BACKEND_OPTIONS, XLA_CPU_FLAGS_JAX_0_10}
+        added = {"--xla_backend_extra_options=" + xla_cpu_backend_options(), XLA_CPU_FLAGS_JAX_0_10}
         env["XLA_FLAGS"] = " ".join(f for f in flags if f not in added)
     return env
 
@@ -140,7 +140,8 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
     return _batch_run_rate(lambda: jax.block_until_ready(f(pb, eb, ub, sb)), batch, seconds, repeats)
 
 
-def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype, chunk: int = 1) -> float:
+def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype, chunk: int | None = None,
+                       method: str = "auto") -> float:
     """Vehicle-steps per second of zspuffin.batch.rollout_batch (any model; split over the CPU devices),
     keeping the final states only (``record=False``), as ``batch_rate`` does."""
     import jax
@@ -149,7 +150,7 @@ def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int
     from zspuffin.batch import rollout_batch
 
     pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
-    run = lambda: jax.block_until_ready(rollout_batch(pb, eb, sb, Hold(), ub, seconds, chunk=chunk,
+    run = lambda: jax.block_until_ready(rollout_batch(pb, eb, sb, Hold(), ub, seconds, chunk=chunk, method=method,
                                                           record=False).final_state)
     return _batch_run_rate(run, batch, seconds, repeats)
 

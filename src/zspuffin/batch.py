@@ -31,14 +31,24 @@ import numpy as np
 from jax.sharding import PartitionSpec as P
 
 from . import environment as envm
-from .components.rotor import rotor_speed_derivative
-from .dynamics import solve_spd_ldl as _solve  # LDL^T of the batch's 6x6 mass matrices
-from .dynamics import (
-    body_fluid_wrench,
-    full_volume,
-    hold_controls,
-    rigid_body_mass_matrix,
+from .batch_full import (
+    TRIL,
+    TRIL_FLAT,
+    body_rows,
+    body_terms,
+    box_fraction,
+    cross_rows,
+    dot_rows,
+    ellipsoid_rows,
+    kinematics_rows,
+    lead_sum,
+    matrows,
+    rotation_rows,
+    rotor_rows,
+    sum_ordered,
 )
+from .dynamics import solve_spd_ldl as _solve  # LDL^T of the batch's 6x6 mass matrices
+from .dynamics import full_volume, hold_controls, rigid_body_mass_matrix
 from .sim import (
     STATUS_NONFINITE,
     STATUS_OK,
@@ -52,8 +62,21 @@ from .sim import (
 from .types import Controls, Environment, State, VehicleParams, complete_state, pytree, replace
 
 CHUNK = 128  # vehicles per chunk of a device's share (see passive_rollout)
-TRIL = [(i, j) for i in range(6) for j in range(i + 1)]  # the 6x6 lower triangle, row by row
-TRIL_FLAT = np.array([6 * i + j for i, j in TRIL])
+# rollout_batch's batched full model: a chunk's RK4 loop must stay under XLA:CPU's single-function
+# threshold (sim.XLA_CPU_BACKEND_OPTIONS, 8 MiB): 32 vehicles of 40 strips in float64 do (64 do
+# not, measured 2026-12-15); fewer strips or float32 leave room, but larger chunks ran no faster
+FULL_CHUNK = 32
+FULL_CHUNK_STRIP_BYTES = 32 * 40 * 8  # chunk x strips x bytes per number that fits
+
+
+def full_chunk(p: VehicleParams, dtype) -> int:
+    """Default chunk of rollout_batch's batched kernel: FULL_CHUNK, halved until the chunk's
+    strips fit FULL_CHUNK_STRIP_BYTES."""
+    per = max(p.wings.chord.shape[0], 1) * jnp.dtype(dtype).itemsize
+    chunk = FULL_CHUNK
+    while chunk > 1 and chunk * per > FULL_CHUNK_STRIP_BYTES:
+        chunk //= 2
+    return chunk
 
 
 def use_all_cores(n: int | None = None):
@@ -82,36 +105,6 @@ def _over_devices(run, batch: int, devices: int | None, in_specs, out_specs):
 
     return jax.shard_map(run, mesh=Mesh(np.array(cpus[:n]), ("batch",)), in_specs=in_specs, out_specs=out_specs,
                          check_vma=False)
-
-
-# --------------------------------------------------------------------------- SoA helpers
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _R(q):
-    """Rotation matrix rows R[i][j] (body -> inertial) of quaternions (4, ...), as frames.R_from_quat."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
-
-
-def _cross_rows(a, b):
-    """Cross product of vectors given as sequences of their three components (rows)."""
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _body_rows(R, v_e):
-    """R^T v_e for a constant inertial vector (3,): its components in body axes, as rows."""
-    return tuple(R[0][j] * v_e[0] + R[1][j] * v_e[1] + R[2][j] * v_e[2] for j in range(3))
-
-
-def _matrows(a, rows):
-    """A constant matrix a (m, K) times a vector given as K rows (...): (m, ...), as a broadcast
-    sum (no array of the rows is built)."""
-    ex = (1,) * jnp.ndim(rows[0])
-    return sum_ordered([a[:, j].reshape((-1,) + ex) * rows[j] for j in range(len(rows))])
 
 
 @pytree
@@ -193,80 +186,48 @@ def _surface(env, pos, R, c, z, t):
     return envm.surface_elevation(env, pos[0] + _rows(c, R, 0), pos[1] + _rows(c, R, 1), t)
 
 
-def _box(p, z, eta, w0, w1, w2):
-    if p.cell_model == "linear":
-        extent = w0 + w1 + w2
-        f = envm.wetted_fraction(z, eta, extent)
-        return f, jnp.where((f > 0) & (f < 1), 1.0 / extent, 0.0)
-    return envm.box_wetted_fraction_fast(z, eta, w0, w1, w2)
-
-
-def sum_ordered(terms):
-    out = terms[0]
-    for t in terms[1:]:
-        out = out + t
-    return out
-
-
 def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
     """d/dt of a SoA state x = (position (3, ...), quat (4, ...), velocity (3, ...), omega (3, ...),
     rotor speed (R, ...)): the passive branch of ``dynamics.derivative_held``, term by term."""
     pos, q, v, om, w_rot = x
-    R = _R(q)
+    R = rotation_rows(q)
     ez = jnp.stack(R[2])
-    g = env.gravity
     scale = env.rho_water / 1000.0
     # ---- immersion: box cells, strips (boxes), ellipsoids (exact caps)
     if k.cell_vol.shape[0] > 0:  # static
         zc = pos[2] + k.cell_c @ ez
         aez = jnp.abs(ez)[:, None]
-        f_cell, _ = _box(p, zc, _surface(env, pos, R, k.cell_c, zc, t), k.cell_size[0] * aez[0],
-                         k.cell_size[1] * aez[1], k.cell_size[2] * aez[2])
+        f_cell, _ = box_fraction(p, zc, _surface(env, pos, R, k.cell_c, zc, t), k.cell_size[0] * aez[0],
+                                 k.cell_size[1] * aez[1], k.cell_size[2] * aez[2])
         v_cell = f_cell * k.cell_vol
-    ezs = ez[:, None]
     n = k.chord.shape[0]
     # heights of the mid-chords, vertical components of the edges: four products, not one of
     # (4S, 3) sliced (XLA recomputes a fused product whole in each user of a slice)
     proj = [k.proj[i * n:(i + 1) * n] @ ez for i in range(4)]
     z_s = pos[2] + proj[0]
-    f_s, d_s = _box(p, z_s, _surface(env, pos, R, k.proj[:n], z_s, t), k.chord * jnp.abs(proj[1]),
-                    k.span * jnp.abs(proj[2]), k.thick * jnp.abs(proj[3]))
-    z_e = pos[2] + _dot(k.ell_c, ezs)
-    eta_e = _surface(env, pos, R, jnp.moveaxis(k.ell_c.reshape(3, -1), 0, -1), z_e, t)
-    ge = k.ell_semi * ezs
-    ell = jnp.sqrt(ge[0] * ge[0] + ge[1] * ge[1] + ge[2] * ge[2])
-    f_e, depth, dfrac = envm.ball_cap((eta_e - z_e) / ell)
-    d_e = dfrac / ell
-    c_e = k.ell_c - k.ell_semi * (ge / ell[None]) * depth[None]
+    f_s, d_s = box_fraction(p, z_s, _surface(env, pos, R, k.proj[:n], z_s, t), k.chord * jnp.abs(proj[1]),
+                            k.span * jnp.abs(proj[2]), k.thick * jnp.abs(proj[3]))
+    f_e, c_e, d_e = ellipsoid_rows(env, k.ell_c, k.ell_semi, pos, R, t)
     v_strip = f_s * k.strip_vol
     v_ell = f_e * k.ell_vol
-    vol = jnp.sum(v_strip, 0)
+    vol = lead_sum(v_strip)
     arm = k.strip_cT @ v_strip + jnp.sum(v_ell[None] * c_e, 1)
     if k.cell_vol.shape[0] > 0:
-        vol = jnp.sum(v_cell, 0) + vol
+        vol = lead_sum(v_cell) + vol
         arm = arm + k.cell_c.T @ v_cell
-    vol = vol + jnp.sum(v_ell, 0)
+    vol = vol + lead_sum(v_ell)
     fbar = vol / k.full_volume
 
     # ---- per-vehicle 3- and 6-vectors as tuples of rows from here on: XLA:CPU emits a loop over
     # a (3, B) or (6, B) array built by concatenating different expressions as scalar code
     # (a branch on the row), but rows of their own as vector loops over the batch
     vr, wr, ezr = (v[0], v[1], v[2]), (om[0], om[1], om[2]), R[2]
-    cur, wnd = _body_rows(R, env.current_e), _body_rows(R, env.wind_e)
-    rel = tuple(vr[i] - (wnd[i] + fbar * (cur[i] - wnd[i])) for i in range(3))
-    rho_cg = envm.blend_density(env, fbar)
-    grav, buoy = -p.mass * g, env.rho_water * g * vol
-    f_gb = tuple(grav * ezr[i] + buoy * ezr[i] for i in range(3))
-    m_buoy = tuple(env.rho_water * g * c for c in _cross_rows(arm, ezr))
-    f_body, m_body = body_fluid_wrench(p, rho_cg, rel, wr, rows=True)
-    nu_r = tuple(vr[i] - cur[i] for i in range(3)) + wr
-    lin, quad = p.damping.linear, p.damping.quadratic
-    damp = tuple(-fbar * (lin[i] + quad[i] * jnp.abs(nu_r[i])) * nu_r[i] for i in range(6))
+    cur, wnd = body_rows(R, env.current_e), body_rows(R, env.wind_e)
 
     # ---- strip drag (flat plate normal drag and skin friction), along [normals; chords]
     f2 = jnp.concatenate([f_s, f_s])
-    vel = (_matrows(k.jac, tuple(vr[i] - wnd[i] for i in range(3)) + wr)
-           - f2 * _matrows(k.dirs, tuple(cur[i] - wnd[i] for i in range(3))))
+    vel = (matrows(k.jac, tuple(vr[i] - wnd[i] for i in range(3)) + wr)
+           - f2 * matrows(k.dirs, tuple(cur[i] - wnd[i] for i in range(3))))
     if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
         pe = jnp.stack([pos[i] + _rows(k.proj[:n], R, i) for i in range(3)], -1)
         orb = envm.orbital_velocity(env, pe, t)  # (S, ..., 3) inertial
@@ -286,54 +247,32 @@ def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
     entry = {ij: m_low[r] for r, ij in enumerate(TRIL)}
     M = [[entry[(i, j) if i >= j else (j, i)] for j in range(6)] for i in range(6)]
 
-    # ---- rotors (body wrench and rotor accelerations); (R, B) arrays, components as rows
-    ex = (1,) * (v.ndim - 1)
-    z_hub = pos[2] + _dot(k.hub, ezs)
-    eta_h = _surface(env, pos, R, jnp.moveaxis(k.hub.reshape(3, -1), 0, -1), z_hub, t)
-    f_hub = envm.sphere_wetted_fraction(z_hub, eta_h, (p.rotors.diameter / 2).reshape((-1,) + ex))
-    wx = tuple(c[None] for c in wr)
-    spin_hub = _cross_rows(wx, k.hub)
-    v_hub = [vr[i][None] + spin_hub[i] - (wnd[i][None] + f_hub * (cur[i] - wnd[i])[None]) for i in range(3)]
-    rho_hub, v_ax = envm.blend_density(env, f_hub), _dot(v_hub, k.axis)
-    rotors = jax.tree.map(lambda a: a.reshape(a.shape + ex), p.rotors)  # constants along the batch
-    accel, (thrust, tau_m, _, _) = rotor_speed_derivative(rotors, p.battery, k.throttle.reshape((-1,) + ex), w_rot,
-                                                          rho_hub, v_ax)
-    f_rot = [thrust * k.axis[i] for i in range(3)]
-    spin_axis = [rotors.spin * k.axis[i] for i in range(3)]
-    h_rot = [(rotors.inertia * w_rot) * spin_axis[i] for i in range(3)]
-    gyro = _cross_rows(wx, h_rot)
-    hub_m = _cross_rows(k.hub, f_rot)
-    rot = ([jnp.sum(f_rot[i], 0) for i in range(3)]
-           + [jnp.sum(hub_m[i], 0) + jnp.sum(-tau_m * spin_axis[i] - gyro[i], 0) for i in range(3)])
+    # ---- body-level terms with the added mass of the strips and ellipsoids (Kirchhoff form)
+    base, nu_r, _, _ = body_terms(p, env, R, vr, wr, vol, arm, fbar, M)
 
-    # ---- Kirchhoff terms of the added mass (Coriolis, Munk moment, current)
-    oc = _cross_rows(wr, cur)
-    pa = [sum_ordered([M[i][j] * nu_r[j] for j in range(6)]) for i in range(6)]
-    dcur = [sum_ordered([M[i][j] * oc[j] for j in range(3)]) for i in range(6)]
-    c_a = _cross_rows(wr, pa[:3]) + tuple(a + b for a, b in zip(_cross_rows(wr, pa[3:]), _cross_rows(nu_r[:3], pa[:3])))
-    I = p.inertia_b
-    Iom = tuple(I[i, 0] * om[0] + I[i, 1] * om[1] + I[i, 2] * om[2] for i in range(3))
-    c_rb = _cross_rows(wr, tuple(p.mass * c for c in vr)) + _cross_rows(wr, Iom)
-    fm = tuple(f_gb[i] + f_body[i] for i in range(3)) + tuple(m_buoy[i] + m_body[i] for i in range(3))
-    tau = [fm[i] + damp[i] - c_rb[i] - c_a[i] - dcur[i] + drag[i] + rot[i] for i in range(6)]
+    # ---- rotors (body wrench and rotor accelerations); (R, B) arrays, components as rows
+    rotors = jax.tree.map(lambda a: a.reshape(a.shape + (1,) * (v.ndim - 1)), p.rotors)  # constants along the batch
+    rot, accel, _ = rotor_rows(p, env, rotors, k.throttle.reshape(rotors.spin.shape), w_rot, pos, R, vr, wr, cur, wnd,
+                               k.hub, k.axis, t)
+    tau = [base[i] + drag[i] + rot[i] for i in range(6)]
 
     # ---- water entry: entering elements take their added-mass momentum from the body
     if p.water_entry:  # static
-        v_up, spin_up = _dot(vr, ezr), _cross_rows(ezr, wr)
+        v_up, spin_up = dot_rows(vr, ezr), cross_rows(ezr, wr)
 
         def rate(c, density):
-            z_dot = v_up + _matrows(c, spin_up)
+            z_dot = v_up + matrows(c, spin_up)
             if env.waves.amplitude.shape[0] > 0:  # static
                 z_dot = z_dot - envm.surface_elevation_rate(env, pos[0] + _rows(c, R, 0), pos[1] + _rows(c, R, 1), t)
             return jnp.maximum(-density * z_dot, 0.0)
 
         r_s = rate(k.proj[:n], d_s)
         r_e = rate(jnp.moveaxis(k.ell_c.reshape(3, -1), 0, -1), d_e)
-        gnu = _matrows(k.jac[:n], nu_r)
-        enu = _matrows(k.span_ax, wr)
+        gnu = matrows(k.jac[:n], nu_r)
+        enu = matrows(k.span_ax, wr)
         a = scale * r_s * k.m_n * gnu
         b = scale * r_s * k.i_p * enu
-        ell_m = jnp.sum(_matrows(k.ell_am6, nu_r).reshape((-1, 6) + bs) * (scale * r_e)[:, None], 0)
+        ell_m = lead_sum(matrows(k.ell_am6, nu_r).reshape((-1, 6) + bs) * (scale * r_e)[:, None])
         ent_s, ent_p = k.jacT[:, :n] @ a, k.spanT @ b
         ent = [ent_s[i] + ell_m[i] if i < 3 else ent_s[i] + ent_p[i - 3] + ell_m[i] for i in range(6)]
         tau = [tau[i] - p.entry_momentum * ent[i] for i in range(6)]
@@ -343,11 +282,7 @@ def derivative_soa(p: VehicleParams, env: Environment, k: Kernel, x, t):
         nu_dot = [jnp.zeros_like(c) for c in tau]
     else:
         nu_dot = _solve([[M[i][j] + k.rigid[i, j] for j in range(6)] for i in range(6)], tau, rows=True)
-    qd = 0.5 * jnp.stack([-q[1] * om[0] - q[2] * om[1] - q[3] * om[2],
-                          q[0] * om[0] + q[2] * om[2] - q[3] * om[1],
-                          q[0] * om[1] - q[1] * om[2] + q[3] * om[0],
-                          q[0] * om[2] + q[1] * om[1] - q[2] * om[0]])
-    pos_dot = jnp.stack([R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] for i in range(3)])
+    pos_dot, qd = kinematics_rows(R, q, v, om)
     return (pos_dot, qd, jnp.stack(nu_dot[:3]), jnp.stack(nu_dot[3:]), accel)
 
 
@@ -498,8 +433,9 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     device runs its share in chunks of ``chunk`` vehicles one after the other. ``method``:
 
     * ``"soa"``: the batched kernel of ``zspuffin.batch_full`` (the vehicles of a chunk side by
-      side, batch last, the controller vmapped over them; ``chunk`` default 128, a share that it
-      does not divide runs whole). Shared params only.
+      side, batch last, the controller vmapped over them; ``chunk`` default ``full_chunk``: 32
+      vehicles for up to 40 strips in float64; a share that it does not divide runs whole).
+      Shared params only.
     * ``"map"``: ``jax.lax.map`` over the vehicles (``chunk`` default 1: each vehicle is a
       single-vehicle rollout, which runs as one compiled function, docs/speed.md; larger chunks
       vmap the chunk's vehicles, a last, shorter chunk takes the remainder).
@@ -515,7 +451,9 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     if method == "soa" and batched_params:
         raise ValueError("method 'soa' needs shared params (batched_params=False); use method 'map'")
     method = ("map" if batched_params else "soa") if method == "auto" else method
-    chunk = (CHUNK if method == "soa" else 1) if chunk is None else chunk
+    if chunk is None:
+        dtype = jax.tree.leaves(states)[0].dtype
+        chunk = 1 if method == "map" else full_chunk(params, dtype)
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1 (got {chunk})")
     batch = jax.tree.leaves(states)[0].shape[0]

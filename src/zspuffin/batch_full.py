@@ -176,6 +176,15 @@ def rotor_rows(p: VehicleParams, env: Environment, rotors, throttle, w_rot, pos,
     return wrench, accel, dot_rows(arm, f_rot) + dot_rows(hinge_axis, m_each)
 
 
+def kinematics_rows(R, q, v, om):
+    """Position rate R v (inertial, (3, ...)) and quaternion rate (4, ...) (frames.quat_derivative)."""
+    qd = 0.5 * jnp.stack([-q[1] * om[0] - q[2] * om[1] - q[3] * om[2],
+                          q[0] * om[0] + q[2] * om[2] - q[3] * om[1],
+                          q[0] * om[1] - q[1] * om[2] + q[3] * om[0],
+                          q[0] * om[2] + q[1] * om[1] - q[2] * om[0]])
+    return jnp.stack([R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] for i in range(3)]), qd
+
+
 # --------------------------------------------------------------------------- constants
 def _turning(v0, axis, origin=None):
     """A body vector v0 turned about ``axis`` by a wing angle is d + e cos + f sin, with
@@ -443,11 +452,7 @@ def derivative_full_soa(p: VehicleParams, env: Environment, k: FullKernel, x, u,
     else:
         nu6 = [jnp.zeros_like(c) for c in tau] if p.mount == "fixed" else solve_spd_ldl(A, tau, rows=True)
         ang_dot = rate_dot = zeros
-    qd = 0.5 * jnp.stack([-q[1] * om[0] - q[2] * om[1] - q[3] * om[2],
-                          q[0] * om[0] + q[2] * om[2] - q[3] * om[1],
-                          q[0] * om[1] - q[1] * om[2] + q[3] * om[0],
-                          q[0] * om[2] + q[1] * om[1] - q[2] * om[0]])
-    pos_dot = jnp.stack([R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] for i in range(3)])
+    pos_dot, qd = kinematics_rows(R, q, v, om)
     return (pos_dot, qd, jnp.stack(nu6[:3]), jnp.stack(nu6[3:]), accel, ang_dot, rate_dot, z_dot)
 
 

@@ -45,10 +45,24 @@ XLA_CPU_BACKEND_OPTIONS = "xla_cpu_small_while_loop_byte_threshold=8388608,xla_c
 # the single-function path cannot contain, so they keep a loop out of it. An empty fusion-type
 # list turns them off (checked on JAX 0.10 only: XLA rejects flags it does not know).
 XLA_CPU_FLAGS_JAX_0_10 = "--xla_cpu_experimental_ynn_fusion_type="
+# Backend options that start with "-" go to LLVM. Its loop vectorizer gives up on a loop that
+# would need more than 8 run-time pointer-overlap checks (the default): a multi-output fusion
+# with ten outputs over a batch then runs as scalar code. Raised limits let it vectorize those
+# loops (the batched full model: +14 % float64, +21 % float32; the passive batch +0-6 %; the
+# single vehicle unchanged; first compilations 10-20 % longer; measured 2026-12-15, JAX 0.10.2).
+# On JAX 0.10 only: LLVM aborts on an option it does not know.
+LLVM_OPTIONS_JAX_0_10 = "-runtime-memory-check-threshold=256,-vectorize-memory-check-threshold=1024"
+
+
+def xla_cpu_backend_options() -> str:
+    """The backend options zspuffin sets (XLA_CPU_BACKEND_OPTIONS, and LLVM's on JAX 0.10)."""
+    if jax.__version__.startswith("0.10."):
+        return XLA_CPU_BACKEND_OPTIONS + "," + LLVM_OPTIONS_JAX_0_10
+    return XLA_CPU_BACKEND_OPTIONS
 
 
 def _tune_xla_cpu():
-    """Add XLA_CPU_BACKEND_OPTIONS (and the YNN setting on JAX 0.10) to XLA_FLAGS unless set there.
+    """Add xla_cpu_backend_options() (and the YNN setting on JAX 0.10) to XLA_FLAGS unless set there.
 
     XLA reads XLA_FLAGS when JAX starts its CPU backend (the first computation), so this takes
     effect when zspuffin is imported before anything has run; ZSPUFFIN_XLA_TUNING=0 turns it off.
@@ -58,7 +72,7 @@ def _tune_xla_cpu():
     flags = os.environ.get("XLA_FLAGS", "")
     extra = []
     if "xla_backend_extra_options" not in flags:
-        extra.append("--xla_backend_extra_options=" + XLA_CPU_BACKEND_OPTIONS)
+        extra.append("--xla_backend_extra_options=" + xla_cpu_backend_options())
     if "xla_cpu_experimental_ynn_fusion_type" not in flags and jax.__version__.startswith("0.10."):
         extra.append(XLA_CPU_FLAGS_JAX_0_10)
     if extra:
