@@ -234,10 +234,11 @@ class FullKernel:
     full_volume: jax.Array
 
 
-def make_full_kernel(p: VehicleParams) -> FullKernel:
-    """The constants of ``derivative_full_soa`` for one trailing batch axis."""
+def make_full_kernel(p: VehicleParams, nb: int = 1) -> FullKernel:
+    """The constants of ``derivative_full_soa`` for ``nb`` trailing batch axes (1, or 0: one
+    vehicle without a batch axis)."""
     w, el, r = p.wings, p.ellipsoids, p.rotors
-    col = lambda a: a[..., None]  # (..., n) -> (..., n, 1)
+    col = lambda a: a.reshape(a.shape + (1,) * nb)  # (..., n) -> (..., n, 1)
     vec = lambda a: col(a.T)  # (n, 3) -> (3, n, 1)
     moving = (w.part < 3).astype(w.chord.dtype)[:, None]
     lever = _turning(w.center0_b - w.hinge_b, w.hinge_axis_b)
@@ -293,6 +294,7 @@ def derivative_full_soa(p: VehicleParams, env: Environment, k: FullKernel, x, u,
     R = rotation_rows(q)
     ezr = R[2]
     vr, wr = (v[0], v[1], v[2]), (om[0], om[1], om[2])
+    per_vehicle = lambda a: a.reshape(a.shape + (1,) * (v.ndim - 1))  # constants along the batch
 
     # ---- geometry at each vehicle's wing angles
     c3, s3 = jnp.cos(ang), jnp.sin(ang)
@@ -366,15 +368,15 @@ def derivative_full_soa(p: VehicleParams, env: Environment, k: FullKernel, x, u,
     else:
         rho_d = env.rho_water * f_s if model == "paper-averaged" else envm.blend_density(env, f_s)
         area = k.chord * k.span
-        dn = (w_.cd_normal[:, None] * wn * jnp.abs(wn))
-        dc = (w_.cf_chord[:, None] * uc * jnp.abs(uc))
+        dn = per_vehicle(w_.cd_normal) * wn * jnp.abs(wn)
+        dc = per_vehicle(w_.cf_chord) * uc * jnp.abs(uc)
         F = [F[i] - 0.5 * (rho_d * area) * (dn * n[i] + dc * ch[i]) for i in range(3)]
         if model == "paper-averaged":
             rho_a = env.rho_air * (1.0 - f_s)
             zero = jnp.zeros_like(wn)
             f_n, f_c, m_p, _ = section_loads(p.wing_aero, "quasi-steady", uc, wn, adot, zero, (zero, zero), rho_a,
                                              env.mu_air + zero, k.chord, k.span)
-            thrust = paper_averaged_thrust(p.wing_aero, env.rho_water, f_s, w_.te_arm[:, None],
+            thrust = paper_averaged_thrust(p.wing_aero, env.rho_water, f_s, per_vehicle(w_.te_arm),
                                            zero if th is None else th, k.chord, k.span)
             F = [F[i] + f_n * n[i] + (f_c + thrust) * ch[i] for i in range(3)]
             M = [M[i] + m_p * k.pitch[i] for i in range(3)]
@@ -392,7 +394,7 @@ def derivative_full_soa(p: VehicleParams, env: Environment, k: FullKernel, x, u,
     A = [[k.rigid[i, j] + body[(i, j)] + M_ell[i][j] if j <= i else None for j in range(6)] for i in range(6)]
 
     # ---- rotors (they ride on the wings and tilt with them)
-    rotors = jax.tree.map(lambda a: a[:, None], p.rotors)
+    rotors = jax.tree.map(per_vehicle, p.rotors)
     cr, sr = _pick(k.rotor_part, c3, 1.0), _pick(k.rotor_part, s3, 0.0)
     hub, axis = _turned(k.hub, cr, sr), _turned(k.rotor_axis, cr, sr)
     if dynamic:
@@ -434,7 +436,7 @@ def derivative_full_soa(p: VehicleParams, env: Environment, k: FullKernel, x, u,
     # ---- mass matrix solve
     zeros = jnp.zeros_like(ang)
     if dynamic:
-        servos = jax.tree.map(lambda a: a[:, None], p.servos)
+        servos = jax.tree.map(per_vehicle, p.servos)
         torque = servo_torque(servos, ang, rate, command)
         tau3 = [tau3[j] + torque[j] for j in range(3)]
         mgh = m_n * gh
@@ -490,6 +492,15 @@ def _rk4(p, env, k, x, u, t, dt):
     new = rk4_step(lambda xx, tt: derivative_full_soa(p, env, k, xx, u, tt), x, t, dt)
     qn = new[1] / jnp.sqrt(jnp.sum(new[1] * new[1], axis=0, keepdims=True))
     return (new[0], qn) + new[2:]
+
+
+def step_one(p: VehicleParams, env: Environment, state: State, controls, t, dt, k: FullKernel | None = None) -> State:
+    """``sim.physics_step`` of one complete state through this kernel (a batch of one): with
+    ideal servos the state's wing angles must be the commands (physics_step sets them)."""
+    k = make_full_kernel(p) if k is None else k
+    x = to_soa(jax.tree.map(lambda a: a[None], state))
+    new = _rk4(p, env, k, x, (controls.throttle[:, None], controls.wing_angle_rad[:, None]), t, dt)
+    return jax.tree.map(lambda a: a[0], from_soa(new))
 
 
 def _healthy(x, env):

@@ -115,16 +115,31 @@ def rk4_step(f: Callable, x, t, dt):
     return jax.tree.map(lambda x0, a: x0 + dt * a, x, acc)
 
 
-def physics_step(p: VehicleParams, env: Environment, state: State, controls: Controls, t, dt, wg=None) -> State:
+def is_passive(p: VehicleParams) -> bool:
+    """The passive model: wing model "potential" with ideal servos (dynamics.derivative_held's
+    passive branch); every other setting is the full model."""
+    return p.wing_model == "potential" and p.servo_model == "ideal"
+
+
+def physics_step(p: VehicleParams, env: Environment, state: State, controls: Controls, t, dt, wg=None,
+                 kernel=None) -> State:
     """One RK4 step of the vehicle, then the quaternion is projected back to unit norm.
 
     ``wg`` (the wing geometry of ``controls``) may be passed in when it is already known.
-    With ideal servos the wing angles of the state are set to the commands.
+    With ideal servos the wing angles of the state are set to the commands. The full model
+    (not ``is_passive``) steps through the batched kernel of ``zspuffin.batch_full`` with a batch
+    of one (``kernel``: its constants, ``batch_full.make_full_kernel``, made here if None): the
+    same derivative as ``derivative_held`` to round-off, and about 30 % faster on XLA:CPU than
+    derivative_held's own layout (docs/speed.md).
     """
-    wg = hold_controls(p, controls) if wg is None else wg
     state = complete_state(p, state)
     if p.servo_model == "ideal":
         state = replace(state, wing_angle=controls.wing_angle_rad, wing_rate=jnp.zeros_like(controls.wing_angle_rad))
+    if not is_passive(p):
+        from .batch_full import step_one  # (batch_full imports this module)
+
+        return step_one(p, env, state, controls, t, dt, kernel)
+    wg = hold_controls(p, controls) if wg is None else wg
     f = lambda s, tt: derivative_held(p, env, s, wg, tt)
     new = rk4_step(f, state, t, dt)
     return replace(new, quat_be=quat_normalize(new.quat_be))
@@ -226,6 +241,11 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
     cs0 = controller.init(inputs, state0) if ctrl_state0 is None else ctrl_state0
     dtype = state0.position_e.dtype
     t0 = jnp.asarray(t0, dtype)
+    kernel = None
+    if not is_passive(params):  # the full model's constants, once (see physics_step)
+        from .batch_full import make_full_kernel
+
+        kernel = make_full_kernel(params)
 
     layout = []  # the recorded tree's shapes and dtypes, noted when the scan traces its body
 
@@ -236,10 +256,10 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
         state, cs, status, t_fail = carry
         t = t0 + k * ctrl_dt
         cs_new, u = controller(inputs, cs, t, state)
-        wg = hold_controls(params, u)
+        wg = hold_controls(params, u) if kernel is None else None
 
         def phys(s, i):
-            return physics_step(params, env, s, u, t + i * sim_dt, sim_dt, wg), None
+            return physics_step(params, env, s, u, t + i * sim_dt, sim_dt, wg, kernel), None
 
         new, _ = jax.lax.scan(phys, state, jnp.arange(sub, dtype=dtype), unroll=unroll)
         finite, inside = _healthy(new, env)
