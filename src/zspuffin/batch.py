@@ -40,6 +40,7 @@ from .batch_full import (
     cross_rows,
     dot_rows,
     ellipsoid_rows,
+    healthy_rows,
     kinematics_rows,
     lead_sum,
     matrows,
@@ -305,14 +306,6 @@ def _rk4(p, env, k, x, t, dt):
     return (new[0], qn) + new[2:]
 
 
-def _healthy(x, env):
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a), axis=0) for a in x]), axis=0)
-    pos = x[0]
-    inside = ((jnp.abs(pos[0]) <= env.bounds_xy) & (jnp.abs(pos[1]) <= env.bounds_xy)
-              & (pos[2] >= env.bounds_z[0]) & (pos[2] <= env.bounds_z[1]))
-    return finite, inside
-
-
 def _run_chunks(p, env, controls, x0, extra0, t0, chunk, **kw):
     """_run over consecutive chunks of the (local) batch, one after the other (lax.map)."""
     b = x0[0].shape[-1]
@@ -340,7 +333,7 @@ class BatchResult:
 def _run(p, env, controls, x0, extra0, t0, n_ctrl, sub, sim_dt, ctrl_dt, record, unroll):
     k = make_kernel(p, controls, nb=1)
     dtype = x0[0].dtype
-    finite0, inside0 = _healthy(x0 + extra0, env)
+    finite0, inside0 = healthy_rows(x0 + extra0, env)
     ctrl_ok = jnp.all(jnp.isfinite(controls.wing_angle_rad))  # the held wing angles are part of the state
     status0 = jnp.where(~finite0, STATUS_NONFINITE, jnp.where(~inside0, STATUS_OUT_OF_BOUNDS, STATUS_OK)).astype(jnp.int32)
     fail0 = jnp.where(status0 != STATUS_OK, t0, jnp.asarray(jnp.nan, dtype))
@@ -350,7 +343,7 @@ def _run(p, env, controls, x0, extra0, t0, n_ctrl, sub, sim_dt, ctrl_dt, record,
         t = t0 + j * ctrl_dt
         new, _ = jax.lax.scan(lambda s, i: (_rk4(p, env, k, s, t + i * sim_dt, sim_dt), None), x,
                               jnp.arange(sub, dtype=dtype), unroll=unroll)
-        finite, inside = _healthy(new, env)
+        finite, inside = healthy_rows(new, env)
         finite = finite & ctrl_ok
         new_status = jnp.where(status != STATUS_OK, status,
                                jnp.where(~finite, STATUS_NONFINITE, jnp.where(~inside, STATUS_OUT_OF_BOUNDS, STATUS_OK)))
@@ -488,5 +481,5 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     return run(params, inputs, states)
 
 
-__all__ = ["BatchResult", "Kernel", "derivative_soa", "make_kernel", "passive_derivative", "passive_rollout",
+__all__ = ["BatchResult", "Kernel", "derivative_soa", "full_chunk", "make_kernel", "passive_derivative", "passive_rollout",
            "rollout_batch", "use_all_cores"]

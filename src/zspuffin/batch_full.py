@@ -12,8 +12,11 @@ products of constant matrices with (S, B) arrays.
 :func:`soa_rollout` runs ``sim.rollout``'s loop on that layout for a batch: the controller is
 called for all vehicles at once (``jax.vmap``) at each control step, its commands are held
 while RK4 integrates the batch, and health is per vehicle. ``batch.rollout_batch`` uses it
-(``method="soa"``, its default where it applies); ``tests/test_speed_paths.py`` checks the
-derivative against ``derivative_held`` and the rollout against ``jax.vmap(rollout)``.
+(``method="soa"``, its default where it applies). :func:`step_one` is ``sim.physics_step``
+for one vehicle through the same kernel (a batch of one), which ``sim`` uses for the full
+model: on XLA:CPU this layout is faster than ``derivative_held``'s even for one vehicle
+(docs/speed.md). ``tests/test_speed_paths.py`` checks the derivative against
+``derivative_held`` and the rollout against ``jax.vmap(rollout)``.
 """
 
 from __future__ import annotations
@@ -482,11 +485,6 @@ def full_derivative(p: VehicleParams, env: Environment, states: State, controls,
 
 
 # --------------------------------------------------------------------------- rollout
-def supports(p: VehicleParams) -> bool:
-    """Whether ``soa_rollout`` runs this model (every wing model, servo model and mount)."""
-    return p.wing_model in ("unsteady", "quasi-steady", "paper-averaged", "potential")
-
-
 def _rk4(p, env, k, x, u, t, dt):
     """sim.physics_step on the SoA state: one RK4 step, then unit quaternions."""
     new = rk4_step(lambda xx, tt: derivative_full_soa(p, env, k, xx, u, tt), x, t, dt)
@@ -503,8 +501,9 @@ def step_one(p: VehicleParams, env: Environment, state: State, controls, t, dt, 
     return jax.tree.map(lambda a: a[0], from_soa(new))
 
 
-def _healthy(x, env):
-    """Per vehicle: every state entry finite, and the CG inside the world bounds (sim._healthy)."""
+def healthy_rows(x, env):
+    """Per vehicle (batch last): every state entry finite, and the CG inside the world bounds
+    (sim._healthy); x a tuple of arrays (..., B)."""
     rows = [jnp.isfinite(a.reshape(-1, a.shape[-1])) for a in x]
     finite = jnp.all(jnp.stack([jnp.all(r[i:i + REDUCE_ROWS], axis=0) for r in rows
                                 for i in range(0, r.shape[0], REDUCE_ROWS)]), axis=0)
@@ -572,7 +571,7 @@ def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, i
         start = x if dynamic else x[:5] + (cu[1], jnp.zeros_like(x[6]), x[7])  # ideal: the angles follow
         new, _ = jax.lax.scan(lambda s, i: (_rk4(p, env, k, s, cu, t + i * sim_dt, sim_dt), None), start,
                               jnp.arange(sub, dtype=dtype), unroll=unroll)
-        finite, inside = _healthy(new, env)
+        finite, inside = healthy_rows(new, env)
         active = j < n_ctrl
         new_status = jnp.where((status != STATUS_OK) | ~active, status,
                                jnp.where(~finite, STATUS_NONFINITE, jnp.where(~inside, STATUS_OUT_OF_BOUNDS, STATUS_OK)))
@@ -587,7 +586,7 @@ def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, i
         return (x_out, cs_out, new_status, t_fail), _pack_rows(rec, dtype)
 
     batch = states.position_e.shape[0]
-    finite0, inside0 = _healthy(x0, env)
+    finite0, inside0 = healthy_rows(x0, env)
     status0 = jnp.where(~finite0, STATUS_NONFINITE, jnp.where(~inside0, STATUS_OUT_OF_BOUNDS, STATUS_OK)).astype(jnp.int32)
     fail0 = jnp.where(status0 != STATUS_OK, t0, jnp.full((batch,), jnp.nan, dtype))
     (x, cs_final, status, t_fail), packed = jax.lax.scan(control_step, (x0, cs0, status0, fail0),
@@ -626,3 +625,7 @@ def soa_rollout_batch(params: VehicleParams, env: Environment, states: State, co
     run = over_devices(local, states.position_e.shape[0], devices,
                        in_specs=(P(), P(), lead if batched_inputs else P(), lead), out_specs=lead)
     return run(params, env, inputs, states)
+
+
+__all__ = ["FullKernel", "derivative_full_soa", "from_soa", "full_derivative", "make_full_kernel", "soa_rollout",
+           "soa_rollout_batch", "step_one", "to_soa"]
