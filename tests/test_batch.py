@@ -91,7 +91,7 @@ def test_rollout_batch_equals_jit_vmap_of_rollout_per_vehicle_health_included():
     bad = make_state([0.0, 0.0, 0.1], velocity=(float("nan"), 0.0, 0.0))
     batch = stack(STATES[:3] + [bad])
     ref = jax.jit(jax.vmap(lambda s: rollout(P0, ENV, s, Hold(), U, 0.3, t0=0.5)))(batch)
-    out = rollout_batch(P0, ENV, batch, Hold(), U, 0.3, t0=0.5)  # one vehicle at a time
+    out = rollout_batch(P0, ENV, batch, Hold(), U, 0.3, t0=0.5)  # the batched kernel (method "soa")
     _assert_trees_close(out, ref)
     assert float(out.time[0, 0]) == 0.5
     assert list(np.asarray(out.status)) == [STATUS_OK] * 3 + [STATUS_NONFINITE]

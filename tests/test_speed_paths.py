@@ -286,12 +286,14 @@ FULL_CASES = [  # every branch of the kernel: wing models, servo models, mounts,
     ({"wing_aero.model": "paper-averaged", "servos.model": "ideal"}, "fixed", ROUGH, None),
     ({"wing_aero.model": "paper-averaged"}, "free", CALM, "linear"),
     ({"wing_aero.model": "potential", "servos.model": "ideal"}, "free", ROUGH, "box-exact"),
+    ({"wing_aero.model": "quasi-steady", "added_mass.entry_momentum": 0.0,  # 40 strips: sums in pieces
+      **{f"wings.{w}.strips": 8 for w in ("W1", "W2", "W3", "inner_left", "inner_right")}}, "free", ROUGH, None),
 ]
 
 
 @pytest.mark.parametrize("overrides, mount, env, cells", FULL_CASES,
                          ids=["unsteady-dynamic", "quasi-ideal", "potential-dynamic-fixed", "paper-ideal-fixed",
-                              "paper-dynamic-linear-cells", "potential-ideal-box-cells"])
+                              "paper-dynamic-linear-cells", "potential-ideal-box-cells", "quasi-dynamic-40-strips"])
 def test_batched_full_kernel_matches_derivative_held(overrides, mount, env, cells):
     from zspuffin.batch_full import full_derivative
 
@@ -353,6 +355,9 @@ def test_batched_full_rollout_in_chunks_and_float32():
     whole = rollout_batch(p, CALM, states, Hold(), u, 0.2, method="soa", chunk=4)
     chunked = rollout_batch(p, CALM, states, Hold(), u, 0.2, method="soa", chunk=2)
     _close(chunked, whole, 1e-12, 1e-14)  # (round-off: the two compile to different vector code)
+    padded = rollout_batch(p, CALM, states, Hold(), u, 0.2, method="soa", chunk=3)  # 4 -> 2 chunks of 3
+    assert padded.status.shape == (4,)
+    _close(padded, whole, 1e-12, 1e-14)
     ref = rollout_batch(p, CALM, states, Hold(), u, 0.2, method="map")
     _close(whole, ref, 1e-9, 1e-9)
     lo = rollout_batch(to_dtype(p, jnp.float32), to_dtype(CALM, jnp.float32), to_dtype(states, jnp.float32), Hold(),

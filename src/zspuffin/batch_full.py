@@ -362,7 +362,7 @@ def derivative_full_soa(p: VehicleParams, env: Environment, k: FullKernel, x, u,
         F = [F[i] - ftc * ch[i] for i in range(3)]
         rho = envm.blend_density(env, f_s)
         mu = env.mu_air + f_s * (env.mu_water - env.mu_air)
-        z = (wag[0], wag[1])
+        z = tuple(wag)
         gam = lag_circulation(p.wing_aero, uc, 0.25 * k.chord * adot - wn, z, rho, mu, k.chord)
         f_n, f_c, m_p, zd = section_loads(p.wing_aero, model, uc, wn, adot, k.induced @ gam, z, rho, mu, k.chord, k.span)
         F = [F[i] + f_n * n[i] + f_c * ch[i] for i in range(3)]
@@ -606,8 +606,18 @@ def soa_rollout_batch(params: VehicleParams, env: Environment, states: State, co
                       devices: int | None, chunk: int, over_devices) -> Trajectory:
     """``soa_rollout`` with the batch split over the CPU devices (``over_devices``, batch.py's
     ``_over_devices``) and each device's share run in chunks of ``chunk`` vehicles one after the
-    other (a share that ``chunk`` does not divide runs whole)."""
+    other. A batch larger than a chunk is padded (with copies of its last vehicle, dropped from
+    the result) to a whole number of chunks on every device: a chunk larger than ``chunk`` would
+    leave XLA:CPU's single-function path and run at half the speed or less."""
     from jax.sharding import PartitionSpec as P
+
+    batch = states.position_e.shape[0]
+    n_dev = max(1, min(len(jax.devices("cpu")), devices or len(jax.devices("cpu"))))
+    padded = batch if batch <= chunk else -(-batch // (n_dev * chunk)) * n_dev * chunk
+    if padded > batch:
+        pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], padded - batch, 0)])
+        states = jax.tree.map(pad, states)
+        inputs = jax.tree.map(pad, inputs) if batched_inputs else inputs
 
     def local(p, e, u, s):
         b = s.position_e.shape[0]
@@ -622,9 +632,10 @@ def soa_rollout_batch(params: VehicleParams, env: Environment, states: State, co
         return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
 
     lead = P("batch")
-    run = over_devices(local, states.position_e.shape[0], devices,
-                       in_specs=(P(), P(), lead if batched_inputs else P(), lead), out_specs=lead)
-    return run(params, env, inputs, states)
+    run = over_devices(local, padded, devices, in_specs=(P(), P(), lead if batched_inputs else P(), lead),
+                       out_specs=lead)
+    out = run(params, env, inputs, states)
+    return jax.tree.map(lambda a: a[:batch], out) if padded > batch else out
 
 
 __all__ = ["FullKernel", "derivative_full_soa", "from_soa", "full_derivative", "make_full_kernel", "soa_rollout",
