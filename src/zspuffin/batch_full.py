@@ -36,7 +36,15 @@ from .dynamics import (
     solve_mass_blocks,
     solve_spd_ldl,
 )
-from .sim import STATUS_NONFINITE, STATUS_OK, STATUS_OUT_OF_BOUNDS, Trajectory, rk4_step
+from .sim import (
+    STATUS_NONFINITE,
+    STATUS_OK,
+    STATUS_OUT_OF_BOUNDS,
+    Trajectory,
+    _pack,
+    _unpack,
+    rk4_step,
+)
 from .types import Environment, State, VehicleParams, pytree
 
 TRIL = [(i, j) for i in range(6) for j in range(i + 1)]  # the 6x6 lower triangle, row by row
@@ -518,32 +526,6 @@ def _where_batch(good, a, b):
     return jnp.where(good.reshape(good.shape + (1,) * (a.ndim - 1)), a, b)
 
 
-def _pack_rows(tree, dtype):
-    """Per vehicle, the leaves of ``tree`` (batch in front) of ``dtype`` as one row (B, F), and the
-    other leaves (a list): one recorded array per control step (see sim._pack)."""
-    leaves = jax.tree.leaves(tree)
-    same = [x.reshape(x.shape[0], -1) for x in leaves if x.dtype == dtype]
-    other = [x for x in leaves if x.dtype != dtype]
-    b = leaves[0].shape[0]
-    return (jnp.concatenate(same, 1) if same else jnp.zeros((b, 0), dtype)), other
-
-
-def _unpack_rows(packed, like, dtype):
-    """Inverse of ``_pack_rows`` for records stacked in front (n, B, ...): leaves (B, n, ...)."""
-    vec, other = packed
-    leaves, treedef = jax.tree.flatten(like)
-    out, i, j = [], 0, 0
-    for x in leaves:
-        if x.dtype == dtype:
-            m = int(np.prod(x.shape[1:]))
-            out.append(jnp.swapaxes(vec[:, :, i:i + m].reshape(vec.shape[:2] + x.shape[1:]), 0, 1))
-            i += m
-        else:
-            out.append(jnp.swapaxes(other[j], 0, 1))
-            j += 1
-    return jax.tree.unflatten(treedef, out)
-
-
 def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, inputs, n_ctrl: int, sub: int,
                 sim_dt: float, ctrl_dt: float, t0, batched_inputs: bool = False, record: bool = True,
                 unroll: int = 1) -> Trajectory:
@@ -583,7 +565,7 @@ def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, i
             return (x_out, cs_out, new_status, t_fail), None
         rec = jax.tree.map(jnp.asarray, (from_soa(x_out), u, cs_out))
         layout.append(jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), rec))  # at trace time
-        return (x_out, cs_out, new_status, t_fail), _pack_rows(rec, dtype)
+        return (x_out, cs_out, new_status, t_fail), _pack(rec, dtype, batched=True)
 
     batch = states.position_e.shape[0]
     finite0, inside0 = healthy_rows(x0, env)
@@ -594,7 +576,7 @@ def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, i
     final = from_soa(x)
     if not record:
         return Trajectory(None, None, None, None, status, t_fail, final, cs_final)
-    st, us, css = _unpack_rows(packed, layout[-1], dtype)
+    st, us, css = _unpack(packed, layout[-1], dtype, batched=True)
     cat = lambda a, b: jnp.concatenate([a[:, None], b[:, :n_ctrl]], 1)
     times = jnp.concatenate([t0[None], (t0 + jnp.arange(n_ctrl, dtype=dtype) * ctrl_dt) + ctrl_dt])
     return Trajectory(jnp.broadcast_to(times, (batch, n_ctrl + 1)), jax.tree.map(cat, states, st), us,

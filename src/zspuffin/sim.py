@@ -198,32 +198,39 @@ def steps_for(duration: float, sim_dt: float, ctrl_dt: float):
     return n, sub
 
 
-def _pack(tree, dtype):
-    """The leaves of ``tree`` of ``dtype`` as one flat vector, and the other leaves (a list).
+def _pack(tree, dtype, batched: bool = False):
+    """The leaves of ``tree`` of ``dtype`` as one flat vector, and the other leaves (a list);
+    ``batched``: leaves with a batch in front, one row (B, F) per vehicle.
 
     A rollout records one such vector per control step: one in-place update of one buffer.
     As separate leaves, XLA:CPU's multi-output fusion merges their updates into one fusion,
     which it cannot emit in place: it rewrote every recorded row at every control step.
     """
     leaves = jax.tree.leaves(tree)
-    same = [jnp.ravel(x) for x in leaves if x.dtype == dtype]
+    lead = (leaves[0].shape[0],) if batched else ()
+    same = [jnp.reshape(x, lead + (-1,)) for x in leaves if x.dtype == dtype]
     other = [x for x in leaves if x.dtype != dtype]
-    return (jnp.concatenate(same) if same else jnp.zeros((0,), dtype)), other
+    return (jnp.concatenate(same, -1) if same else jnp.zeros(lead + (0,), dtype)), other
 
 
-def _unpack(packed, like, dtype):
-    """Inverse of ``_pack`` for stacked records (leading axis), shaped as the tree ``like``."""
+def _unpack(packed, like, dtype, batched: bool = False):
+    """Inverse of ``_pack`` for stacked records (leading axis n), shaped as the tree ``like``;
+    ``batched``: records (n, B, F) of leaves like (B, ...), returned as (B, n, ...)."""
     vec, other = packed
     leaves, treedef = jax.tree.flatten(like)
+    lead = vec.shape[:-1]
     out, i, j = [], 0, 0
     for x in leaves:
+        shape = x.shape[1:] if batched else x.shape
         if x.dtype == dtype:
-            n = math.prod(x.shape)
-            out.append(vec[:, i:i + n].reshape((vec.shape[0],) + x.shape))
+            n = math.prod(shape)
+            out.append(vec[..., i:i + n].reshape(lead + shape))
             i += n
         else:
             out.append(other[j])
             j += 1
+        if batched:
+            out[-1] = jnp.swapaxes(out[-1], 0, 1)
     return jax.tree.unflatten(treedef, out)
 
 
