@@ -127,11 +127,11 @@ def physics_step(p: VehicleParams, env: Environment, state: State, controls: Con
 
     ``wg`` (the wing geometry of ``controls``) may be passed in when it is already known (the
     passive model uses it). With ideal servos the wing angles of the state are set to the
-    commands. The full model
-    (not ``is_passive``) steps through the batched kernel of ``zspuffin.batch_full`` with a batch
-    of one (``kernel``: its constants, ``batch_full.make_full_kernel``, made here if None): the
-    same derivative as ``derivative_held`` to round-off, and about 30 % faster on XLA:CPU than
-    derivative_held's own layout (docs/speed.md).
+    commands. The full model (not ``is_passive``) steps through the batched kernel of
+    ``zspuffin.batch_full`` with a batch of one (``kernel``: its constants,
+    ``batch_full.make_full_kernel(p)``, made here if None): the same derivative as
+    ``derivative_held`` to round-off, and about 30 % faster on XLA:CPU than derivative_held's
+    own layout (docs/speed.md).
     """
     state = complete_state(p, state)
     if p.servo_model == "ideal":
