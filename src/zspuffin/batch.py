@@ -45,6 +45,7 @@ from .batch_full import (
     lead_sum,
     matrows,
     rotation_rows,
+    rk4_rows,
     rotor_rows,
     sum_ordered,
 )
@@ -56,7 +57,7 @@ from .sim import (
     STATUS_OUT_OF_BOUNDS,
     Trajectory,
     check_controller_rate,
-    rk4_step,
+    is_passive,
     rollout,
     steps_for,
 )
@@ -169,7 +170,7 @@ def make_kernel(p: VehicleParams, controls: Controls, nb: int = 1) -> Kernel:
 
 
 def _check(p: VehicleParams):
-    if p.wing_model != "potential" or p.servo_model != "ideal":
+    if not is_passive(p):
         raise ValueError("the batched passive model needs wing_aero.model = potential and servos.model = ideal "
                          f"(got {p.wing_model!r}, {p.servo_model!r}); use jax.vmap(rollout) for the others")
 
@@ -300,10 +301,7 @@ def passive_derivative(p: VehicleParams, env: Environment, state: State, control
 
 # --------------------------------------------------------------------------- rollout
 def _rk4(p, env, k, x, t, dt):
-    """sim.physics_step for the SoA state: one RK4 step (stages in a loop), then unit quaternions."""
-    new = rk4_step(lambda xx, tt: derivative_soa(p, env, k, xx, tt), x, t, dt)
-    qn = new[1] / jnp.sqrt(jnp.sum(new[1] * new[1], axis=0, keepdims=True))
-    return (new[0], qn) + new[2:]
+    return rk4_rows(lambda xx, tt: derivative_soa(p, env, k, xx, tt), x, t, dt)
 
 
 def _run_chunks(p, env, controls, x0, extra0, t0, chunk, **kw):
@@ -427,8 +425,8 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
 
     * ``"soa"``: the batched kernel of ``zspuffin.batch_full`` (the vehicles of a chunk side by
       side, batch last, the controller vmapped over them; ``chunk`` default ``full_chunk``: 32
-      vehicles for up to 40 strips in float64; a share that it does not divide runs whole).
-      Shared params only.
+      vehicles for up to 40 strips in float64; a larger batch is padded to whole chunks on every
+      device). Shared params only.
     * ``"map"``: ``jax.lax.map`` over the vehicles (``chunk`` default 1: each vehicle is a
       single-vehicle rollout, which runs as one compiled function, docs/speed.md; larger chunks
       vmap the chunk's vehicles, a last, shorter chunk takes the remainder).

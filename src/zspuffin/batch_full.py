@@ -197,11 +197,21 @@ def kinematics_rows(R, q, v, om):
 
 
 # --------------------------------------------------------------------------- constants
-def _turning(v0, axis, origin=None):
+def _turning(v0, axis):
     """A body vector v0 turned about ``axis`` by a wing angle is d + e cos + f sin, with
-    d = axis (axis . v0), e = v0 - d, f = axis x v0 (Rodrigues): (3 [d (+ origin), e, f], 3, n)."""
+    d = axis (axis . v0), e = v0 - d, f = axis x v0 (Rodrigues): (3 [d, e, f], 3, n)."""
     d = axis * jnp.sum(axis * v0, -1, keepdims=True)
-    return jnp.stack([d if origin is None else d + origin, v0 - d, jnp.cross(axis, v0)]).transpose(0, 2, 1)
+    return jnp.stack([d, v0 - d, jnp.cross(axis, v0)]).transpose(0, 2, 1)
+
+
+def _on_wing(point0, hinge, axis, part):
+    """A point riding on a wing (mid-chord, propeller hub): its position turning about the hinge
+    (``_turning`` with the hinge point added to d) and its velocity per unit wing rate, axis x
+    lever = arm[0] cos + arm[1] sin (2, 3, n), zero for the fixed part."""
+    lever = _turning(point0 - hinge, axis)
+    moving = (part < 3).astype(point0.dtype)[:, None]
+    arm = jnp.stack([jnp.cross(axis, lever[1].T), jnp.cross(axis, lever[2].T)]) * moving
+    return lever.at[0].add(hinge.T), arm.transpose(0, 2, 1)
 
 
 @pytree
@@ -252,30 +262,28 @@ def make_full_kernel(p: VehicleParams, nb: int = 1) -> FullKernel:
     col = lambda a: a.reshape(a.shape + (1,) * nb)  # (..., n) -> (..., n, 1)
     vec = lambda a: col(a.T)  # (n, 3) -> (3, n, 1)
     moving = (w.part < 3).astype(w.chord.dtype)[:, None]
-    lever = _turning(w.center0_b - w.hinge_b, w.hinge_axis_b)
-    arm = jnp.stack([jnp.cross(w.hinge_axis_b, lever[1].T), jnp.cross(w.hinge_axis_b, lever[2].T)]) * moving
+    center, arm = _on_wing(w.center0_b, w.hinge_b, w.hinge_axis_b, w.part)
+    hub, r_arm = _on_wing(r.hub0_b, r.hinge_b, r.hinge_axis_b, r.part)
     onehot = (w.part[None, :] == jnp.arange(3, dtype=w.part.dtype)[:, None]).astype(w.chord.dtype)
     eh = jnp.sum(w.hinge_axis_b * w.pitch_axis_b, -1) * moving[:, 0]
     pa = w.pitch_axis_b
     pm_body = jnp.stack([w.added_inertia_pitch * pa[:, i - 3] * pa[:, j - 3] for i, j in PITCH_TRIL])
     pm_coupling = jnp.stack([w.added_inertia_pitch * pa[:, i] * eh * onehot[k] for i in range(3) for k in range(3)])
     pm_hinge = w.added_inertia_pitch * eh * eh * onehot
-    r_moving = (r.part < 3).astype(r.diameter.dtype)[:, None]
-    r_lever = _turning(r.hub0_b - r.hinge_b, r.hinge_axis_b)
-    r_arm = jnp.stack([jnp.cross(r.hinge_axis_b, r_lever[1].T), jnp.cross(r.hinge_axis_b, r_lever[2].T)]) * r_moving
-    r_onehot = (jnp.minimum(r.part, 2)[None, :] == jnp.arange(3, dtype=r.part.dtype)[:, None]).astype(r.diameter.dtype) * r_moving[:, 0]
+    r_moving = (r.part < 3).astype(r.diameter.dtype)
+    r_onehot = (jnp.minimum(r.part, 2)[None, :] == jnp.arange(3, dtype=r.part.dtype)[:, None]).astype(r.diameter.dtype) * r_moving
     return FullKernel(
-        part=col(w.part), center=col(_turning(w.center0_b - w.hinge_b, w.hinge_axis_b, w.hinge_b)),
+        part=col(w.part), center=col(center),
         chord_dir=col(_turning(w.chord_axis0_b, w.hinge_axis_b)), normal=col(_turning(w.normal_axis0_b, w.hinge_axis_b)),
-        arm=col(arm.transpose(0, 2, 1)), axis=vec(w.hinge_axis_b), pitch=vec(pa), span_ax=vec(w.span_axis_b),
+        arm=col(arm), axis=vec(w.hinge_axis_b), pitch=vec(pa), span_ax=vec(w.span_axis_b),
         chord=col(w.chord), span=col(w.span), thick=col(w.thickness_eq), strip_vol=col(w.volume),
         m_n=col(w.added_mass_normal), i_p=col(w.added_inertia_pitch), eh=col(eh), induced=w.induced, onehot=onehot,
         pitch_mass=jnp.concatenate([pm_body, pm_coupling, pm_hinge]),
         ell_c=vec(el.center_b), ell_semi=vec(el.semi_axes), ell_vol=col(el.volume),
         ell_am=el.added_mass.reshape(-1, 36)[:, TRIL_FLAT].T, ell_am6=el.added_mass.reshape(-1, 6),
         cell_c=vec(p.hull.center_b), cell_size=vec(p.hull.size), cell_vol=col(p.hull.volume),
-        hub=col(_turning(r.hub0_b - r.hinge_b, r.hinge_axis_b, r.hinge_b)), rotor_axis=col(_turning(r.axis0_b, r.hinge_axis_b)),
-        rotor_arm=col(r_arm.transpose(0, 2, 1)), rotor_hinge_axis=vec(r.hinge_axis_b), rotor_part=col(r.part),
+        hub=col(hub), rotor_axis=col(_turning(r.axis0_b, r.hinge_axis_b)),
+        rotor_arm=col(r_arm), rotor_hinge_axis=vec(r.hinge_axis_b), rotor_part=col(r.part),
         rotor_onehot=col(r_onehot), rigid=rigid_body_mass_matrix(p), full_volume=full_volume(p),
     )
 
@@ -493,11 +501,16 @@ def full_derivative(p: VehicleParams, env: Environment, states: State, controls,
 
 
 # --------------------------------------------------------------------------- rollout
-def _rk4(p, env, k, x, u, t, dt):
-    """sim.physics_step on the SoA state: one RK4 step, then unit quaternions."""
-    new = rk4_step(lambda xx, tt: derivative_full_soa(p, env, k, xx, u, tt), x, t, dt)
+def rk4_rows(f, x, t, dt):
+    """sim.physics_step on a SoA state x = (position, quaternion, ...) with derivative f(x, t):
+    one RK4 step, then unit quaternions."""
+    new = rk4_step(f, x, t, dt)
     qn = new[1] / jnp.sqrt(jnp.sum(new[1] * new[1], axis=0, keepdims=True))
     return (new[0], qn) + new[2:]
+
+
+def _rk4(p, env, k, x, u, t, dt):
+    return rk4_rows(lambda xx, tt: derivative_full_soa(p, env, k, xx, u, tt), x, t, dt)
 
 
 def step_one(p: VehicleParams, env: Environment, state: State, controls, t, dt, k: FullKernel | None = None) -> State:
