@@ -255,6 +255,14 @@ class FullKernel:
     full_volume: jax.Array
 
 
+def _split(a, depth):
+    """The leading ``depth`` axes of a as nested tuples of arrays (no slicing of a stacked
+    constant inside the compiled loop, where XLA:CPU copied the slices out at each derivative)."""
+    if depth == 0:
+        return a
+    return tuple(_split(a[i], depth - 1) for i in range(a.shape[0]))
+
+
 def make_full_kernel(p: VehicleParams, nb: int = 1) -> FullKernel:
     """The constants of ``derivative_full_soa`` for ``nb`` trailing batch axes (1, or 0: one
     vehicle without a batch axis)."""
@@ -273,18 +281,18 @@ def make_full_kernel(p: VehicleParams, nb: int = 1) -> FullKernel:
     r_moving = (r.part < 3).astype(r.diameter.dtype)
     r_onehot = (jnp.minimum(r.part, 2)[None, :] == jnp.arange(3, dtype=r.part.dtype)[:, None]).astype(r.diameter.dtype) * r_moving
     return FullKernel(
-        part=col(w.part), center=col(center),
-        chord_dir=col(_turning(w.chord_axis0_b, w.hinge_axis_b)), normal=col(_turning(w.normal_axis0_b, w.hinge_axis_b)),
-        arm=col(arm), axis=vec(w.hinge_axis_b), pitch=vec(pa), span_ax=vec(w.span_axis_b),
+        part=col(w.part), center=_split(col(center), 2),
+        chord_dir=_split(col(_turning(w.chord_axis0_b, w.hinge_axis_b)), 2), normal=_split(col(_turning(w.normal_axis0_b, w.hinge_axis_b)), 2),
+        arm=_split(col(arm), 2), axis=_split(vec(w.hinge_axis_b), 1), pitch=_split(vec(pa), 1), span_ax=_split(vec(w.span_axis_b), 1),
         chord=col(w.chord), span=col(w.span), thick=col(w.thickness_eq), strip_vol=col(w.volume),
         m_n=col(w.added_mass_normal), i_p=col(w.added_inertia_pitch), eh=col(eh), induced=w.induced, onehot=onehot,
         pitch_mass=jnp.concatenate([pm_body, pm_coupling, pm_hinge]),
         ell_c=vec(el.center_b), ell_semi=vec(el.semi_axes), ell_vol=col(el.volume),
         ell_am=el.added_mass.reshape(-1, 36)[:, TRIL_FLAT].T, ell_am6=el.added_mass.reshape(-1, 6),
-        cell_c=vec(p.hull.center_b), cell_size=vec(p.hull.size), cell_vol=col(p.hull.volume),
-        hub=col(hub), rotor_axis=col(_turning(r.axis0_b, r.hinge_axis_b)),
-        rotor_arm=col(r_arm), rotor_hinge_axis=vec(r.hinge_axis_b), rotor_part=col(r.part),
-        rotor_onehot=col(r_onehot), rigid=rigid_body_mass_matrix(p), full_volume=full_volume(p),
+        cell_c=_split(vec(p.hull.center_b), 1), cell_size=_split(vec(p.hull.size), 1), cell_vol=col(p.hull.volume),
+        hub=_split(col(hub), 2), rotor_axis=_split(col(_turning(r.axis0_b, r.hinge_axis_b)), 2),
+        rotor_arm=_split(col(r_arm), 2), rotor_hinge_axis=_split(vec(r.hinge_axis_b), 1), rotor_part=col(r.part),
+        rotor_onehot=_split(col(r_onehot), 1), rigid=rigid_body_mass_matrix(p), full_volume=full_volume(p),
     )
 
 
