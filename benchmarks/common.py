@@ -42,9 +42,9 @@ def _env(extra: dict | None) -> dict:
     env = dict(os.environ)
     env.update(extra or {})
     if env.get("ZSPUFFIN_XLA_TUNING") == "0":
-        from zspuffin.sim import XLA_CPU_FLAGS_JAX_0_10, xla_cpu_backend_options
+        from zspuffin.sim import XLA_CPU_FLAGS_JAX_0_10, XLA_CPU_VECTOR_FLAG, xla_cpu_backend_options
         flags = env.get("XLA_FLAGS", "").split()
-        added = {"--xla_backend_extra_options=" + xla_cpu_backend_options(), XLA_CPU_FLAGS_JAX_0_10}
+        added = {"--xla_backend_extra_options=" + xla_cpu_backend_options(), XLA_CPU_FLAGS_JAX_0_10, XLA_CPU_VECTOR_FLAG}
         env["XLA_FLAGS"] = " ".join(f for f in flags if f not in added)
     return env
 

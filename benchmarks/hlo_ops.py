@@ -38,11 +38,22 @@ def compile_derivative(model: str, batch: int):
     from zspuffin.types import complete_state
 
     over = {"wing_aero.model": "potential", "servos.model": "ideal"} if model == "passive" else {}
+    if model == "full-soa":
+        over = {f"wings.{w}.strips": 8 for w in ("W1", "W2", "W3", "inner_left", "inner_right")}
     p, env, u = load_vehicle(overrides=over), make_environment(), zero_controls()
+    if model == "full-soa":  # the batched full kernel, as a rollout runs it: params and constants are values
+        from zspuffin.batch_full import derivative_full_soa, make_full_kernel, to_soa
+
+        n = max(batch, 1)
+        sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, n))
+        x = to_soa(complete_state(p, sb))
+        uu = (jnp.zeros((p.rotors.diameter.shape[0], n)), jnp.zeros((3, n)))
+        f = lambda p, k, x, uu: derivative_full_soa(p, env, k, x, uu, 0.0)
+        return jax.jit(f).lower(p, make_full_kernel(p), x, uu).compile()
     if batch:
         from zspuffin.batch import derivative_soa, make_kernel
 
-        if model != "passive":
+        if model != "passive":  # (full-soa returned above)
             raise SystemExit("--batch needs --model passive (the batched kernel is the passive model's)")
         sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, batch))
         sb = complete_state(p, sb)
@@ -108,8 +119,9 @@ def attribute(txt: str):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", choices=("passive", "full"), default="full")
-    ap.add_argument("--batch", type=int, default=0, help="the batched passive kernel for this many vehicles")
+    ap.add_argument("--model", choices=("passive", "full", "full-soa"), default="full")
+    ap.add_argument("--batch", type=int, default=0, help="the batched passive kernel (or with full-soa the batched "
+                    "full kernel, 40 strips) for this many vehicles")
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--loops", action="store_true", help="rank lines by the fused loops and dots they end")
     args = ap.parse_args()
@@ -120,6 +132,8 @@ def main():
     ca = ca[0] if isinstance(ca, list) else ca
     count, loops = attribute(txt)
     what = f"batched passive kernel, {args.batch} vehicles" if args.batch else f"{args.model} model, one vehicle"
+    if args.model == "full-soa":
+        what = f"batched full kernel (40 strips), {per} vehicle(s)"
     print(f"derivative of the {what}, per vehicle: XLA flops {ca['flops'] / per:,.0f}, elementwise operations "
           f"{sum(count.values()) / per:,.0f}; {txt.count(' fusion(')} fused loops, {txt.count(' dot(')} dots")
     if args.loops:

@@ -117,6 +117,12 @@ def report(out: str, top: int, show: int = 0):
     hottest = sorted((x for x in loops if x[3] <= 1000), reverse=True)
     for c, s, off, n, bound in hottest[:top]:
         print(f"  {off:#8x} {n:6d} instr {pct(c):5.1f} %  scalar {pct(s):5.1f} %  {bound}")
+    covered = bytearray(len(ins))  # instructions inside some inner loop
+    for _, _, off, n, _ in hottest:
+        end = index[base + off]
+        covered[end - n + 1:end + 1] = b"\1" * n
+    straight = sum(c for c, inside in zip(count, covered, strict=True) if not inside)
+    print(f"  straight-line code (in no inner loop: per-vehicle scalar work) {pct(straight):5.1f} %")
     for c, _, off, n, _ in hottest[:show]:  # the instructions of the hottest loops, with their samples
         end = index[base + off]
         print(f"\nloop at {off:#x} ({pct(c):.1f} %):")

@@ -182,14 +182,14 @@ def test_polar_lookup_matches_interp():
     """Bilinear (alpha, log10 Re) lookup against jnp.interp along alpha on each Reynolds-number row."""
     pol = FULL.wing_aero.polar
     m = pol.log10_re.shape[0]
-    n = pol.table.shape[0] // m
-    grid = pol.alpha_start + pol.alpha_step * jnp.arange(n, dtype=pol.table.dtype)
+    n = pol.table[0].shape[0] // m
+    grid = pol.alpha_start + pol.alpha_step * jnp.arange(n, dtype=pol.table[0].dtype)
     rng = np.random.default_rng(5)
     alpha = jnp.asarray(np.concatenate([rng.uniform(-7.0, 7.0, 300), [-np.pi, np.pi, 0.0]]))
     re = jnp.asarray(10.0 ** rng.uniform(3.5, 6.5, alpha.shape[0]))
     got = polar_coefficients(pol, alpha, re)
     wrapped = jnp.mod(alpha - pol.alpha_start, 2 * jnp.pi) + pol.alpha_start
-    rows = [[jnp.interp(wrapped, grid, pol.table[j * n:(j + 1) * n, c]) for j in range(m)] for c in range(3)]
+    rows = [[jnp.interp(wrapped, grid, pol.table[c][j * n:(j + 1) * n]) for j in range(m)] for c in range(3)]
     lr = jnp.clip(jnp.log10(re), pol.log10_re[0], pol.log10_re[-1])
     for c in range(3):
         ref = jnp.stack([jnp.interp(lr[i], pol.log10_re, jnp.stack([r[i] for r in rows[c]])) for i in range(alpha.shape[0])])

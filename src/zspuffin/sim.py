@@ -52,6 +52,20 @@ XLA_CPU_FLAGS_JAX_0_10 = "--xla_cpu_experimental_ynn_fusion_type="
 # single vehicle unchanged; first compilations 10-20 % longer; measured 2026-12-15, JAX 0.10.2).
 # On JAX 0.10 only: LLVM aborts on an option it does not know.
 LLVM_OPTIONS_JAX_0_10 = "-runtime-memory-check-threshold=256,-vectorize-memory-check-threshold=1024"
+# XLA:CPU asks LLVM for 256-bit vectors by default. On a CPU with AVX-512, 512-bit vectors run
+# the strip loops faster: the full model's single vehicle +7 %, its batch +4-8 % (float64) and
+# +9 % (float32), the passive model +7-10 % (alternating runs, 2026-12-15, JAX 0.10.2, Xeon
+# with AVX-512). Set only where /proc/cpuinfo lists avx512f.
+XLA_CPU_VECTOR_FLAG = "--xla_cpu_prefer_vector_width=512"
+
+
+def cpu_has_avx512() -> bool:
+    """Whether this (Linux) machine's CPU reports AVX-512 Foundation; False where unknown."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(line.startswith("flags") and " avx512f" in line for line in f)
+    except OSError:
+        return False
 
 
 def xla_cpu_backend_options() -> str:
@@ -62,7 +76,8 @@ def xla_cpu_backend_options() -> str:
 
 
 def _tune_xla_cpu():
-    """Add xla_cpu_backend_options() (and the YNN setting on JAX 0.10) to XLA_FLAGS unless set there.
+    """Add xla_cpu_backend_options() (and the YNN setting on JAX 0.10, and 512-bit vectors on a CPU
+    with AVX-512) to XLA_FLAGS, each unless set there.
 
     XLA reads XLA_FLAGS when JAX starts its CPU backend (the first computation), so this takes
     effect when zspuffin is imported before anything has run; ZSPUFFIN_XLA_TUNING=0 turns it off.
@@ -75,6 +90,8 @@ def _tune_xla_cpu():
         extra.append("--xla_backend_extra_options=" + xla_cpu_backend_options())
     if "xla_cpu_experimental_ynn_fusion_type" not in flags and jax.__version__.startswith("0.10."):
         extra.append(XLA_CPU_FLAGS_JAX_0_10)
+    if "xla_cpu_prefer_vector_width" not in flags and cpu_has_avx512():
+        extra.append(XLA_CPU_VECTOR_FLAG)
     if extra:
         os.environ["XLA_FLAGS"] = " ".join([flags] + extra).strip()
 

@@ -81,22 +81,24 @@ class Polar:
     alpha_start: jax.Array  # rad, first grid angle (-pi)
     alpha_step: jax.Array  # rad
     log10_re: jax.Array  # (m,) Reynolds-number grid, log10
-    table: jax.Array  # (m * n, 3) [C_L, C_D, C_M (quarter chord, nose-up)], Re-major rows
+    # (C_L, C_D, C_M (quarter chord, nose-up)), each (m * n,) Re-major: separate arrays, so that a
+    # lookup gathers single numbers from each (vectorized loops; rows of three were not)
+    table: tuple[jax.Array, jax.Array, jax.Array]
 
     @property
     def cl(self):
         """(m, n) lift coefficient."""
-        return self.table[:, 0].reshape(self.log10_re.shape[0], -1)
+        return self.table[0].reshape(self.log10_re.shape[0], -1)
 
     @property
     def cd(self):
         """(m, n) drag coefficient."""
-        return self.table[:, 1].reshape(self.log10_re.shape[0], -1)
+        return self.table[1].reshape(self.log10_re.shape[0], -1)
 
     @property
     def cm(self):
         """(m, n) quarter-chord pitching moment coefficient (nose-up positive)."""
-        return self.table[:, 2].reshape(self.log10_re.shape[0], -1)
+        return self.table[2].reshape(self.log10_re.shape[0], -1)
 
 
 @pytree

@@ -37,7 +37,7 @@ def load_polar(name: str = "naca0015") -> Polar:
         raise ValueError(f"{path}: alpha must run from -180 to 180 deg")
     f = lambda x: jnp.asarray(x, jnp.float64)
     return Polar(f(np.radians(alphas[0])), f(np.radians(alphas[1] - alphas[0])), f(np.log10(res)),
-                 f(table[:, :, 2:5].reshape(m * n, 3)))
+                 tuple(f(table[:, :, c].reshape(m * n)) for c in (2, 3, 4)))
 
 
 def thin_airfoil_polar(n: int = 721) -> Polar:
@@ -49,8 +49,7 @@ def thin_airfoil_polar(n: int = 721) -> Polar:
     a = np.linspace(-np.pi, np.pi, n)
     cl = np.pi * np.sin(2 * a)
     f = lambda x: jnp.asarray(x, jnp.float64)
-    rows = np.stack([cl, np.zeros(n), np.zeros(n)], -1)
-    return Polar(f(a[0]), f(a[1] - a[0]), f([3.0, 8.0]), f(np.concatenate([rows, rows])))
+    return Polar(f(a[0]), f(a[1] - a[0]), f([3.0, 8.0]), tuple(f(np.concatenate([c, c])) for c in (cl, 0 * cl, 0 * cl)))
 
 
 # ln m = 2 atanh(s), s = (m - 1) / (m + 1), |s| <= 0.172 for m in [sqrt(1/2), sqrt(2)): the series
@@ -84,7 +83,7 @@ def polar_coefficients(p: Polar, alpha, reynolds):
     Reynolds-number cell is found by counting grid points below, not by a search loop.
     """
     m = p.log10_re.shape[0]
-    n = p.table.shape[0] // m
+    n = p.table[0].shape[0] // m
     a = alpha - p.alpha_start
     a = a - (2 * jnp.pi) * jnp.floor(a / (2 * jnp.pi))  # jnp.mod, without the C library's scalar fmod
     x = a / p.alpha_step
@@ -95,7 +94,6 @@ def polar_coefficients(p: Polar, alpha, reynolds):
     lo, hi = p.log10_re[j], p.log10_re[j + 1]
     s = (lr - lo) / (hi - lo)
     base = j * n + i
-    idx = jnp.stack([base, base + 1, base + n, base + n + 1], -1)
-    wts = jnp.stack([(1 - s) * (1 - t), (1 - s) * t, s * (1 - t), s * t], -1)
-    v = jnp.sum(wts[..., None] * p.table[idx], -2)
-    return v[..., 0], v[..., 1], v[..., 2]
+    w = ((1 - s) * (1 - t), (1 - s) * t, s * (1 - t), s * t)
+    idx = (base, base + 1, base + n, base + n + 1)
+    return tuple(w[0] * c[idx[0]] + w[1] * c[idx[1]] + w[2] * c[idx[2]] + w[3] * c[idx[3]] for c in p.table)
