@@ -346,6 +346,31 @@ def test_batched_full_rollout_with_a_cpg_matches_vmap_of_rollout_health_included
     _close((ends.final_state, ends.status), (out.final_state, out.status), 0, 0)
 
 
+@pytest.mark.parametrize("method, chunk", [("soa", 2), ("map", 1)])
+def test_rollout_batch_goes_on_from_given_controller_states(method, chunk):
+    """Two runs, the second from the first's final states and controller states, end where one
+    run of both durations ends; restarting the controllers instead (their init) does not."""
+    from zspuffin.batch import rollout_batch
+    from zspuffin.control.gaits import CPGController, cpg_inputs, load_cpg_config
+
+    p = load_vehicle()
+    cfg = load_cpg_config()
+    ctrl, dt = CPGController(cfg.period_s), cfg.period_s
+    gaits = [[(0.0, "forward")], [(0.0, "forward"), (0.05, "yaw-w1")], [(0.0, "roll")]]
+    inputs = jax.tree.map(lambda *xs: jnp.stack(xs), *[cpg_inputs(cfg, g, length=2) for g in gaits])
+    states = _batch([STATES[1], STATES[2], STATES[3]])
+    run = lambda s, dur, t0, cs: rollout_batch(p, CALM, s, ctrl, inputs, dur, ctrl_dt=dt, t0=t0, batched_inputs=True,
+                                               method=method, chunk=chunk, ctrl_state0=cs, record=False)
+    whole = run(states, 24 * dt, 0.0, None)
+    first = run(states, 11 * dt, 0.0, None)
+    second = run(first.final_state, 13 * dt, 11 * dt, first.final_ctrl_state)
+    _close((second.final_state, second.final_ctrl_state), (whole.final_state, whole.final_ctrl_state), 1e-9, 1e-9)
+    restarted = run(first.final_state, 13 * dt, 11 * dt, None)
+    assert np.abs(np.asarray(restarted.final_state.wing_angle - whole.final_state.wing_angle)).max() > 1e-3
+    with pytest.raises(ValueError, match="ctrl_state0"):
+        run(states, 2 * dt, 0.0, jax.tree.map(lambda a: a[:2], first.final_ctrl_state))
+
+
 def test_batched_full_rollout_in_chunks_and_float32():
     from zspuffin.batch import rollout_batch
 

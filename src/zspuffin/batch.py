@@ -413,7 +413,7 @@ def passive_rollout(params: VehicleParams, env: Environment, states: State, cont
 def rollout_batch(params: VehicleParams, env: Environment, states: State, controller, inputs, duration: float,
                   sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, unroll: int = 1, devices: int | None = None,
                   chunk: int | None = None, batched_params: bool = False, batched_inputs: bool = False,
-                  record: bool = True, method: str = "auto") -> Trajectory:
+                  record: bool = True, method: str = "auto", ctrl_state0=None) -> Trajectory:
     """``sim.rollout`` for a batch of initial states, any model and controller, on all cores.
 
     ``states`` stacks the initial states on a leading axis; so do ``params`` with
@@ -432,6 +432,10 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
       vmap the chunk's vehicles, a last, shorter chunk takes the remainder).
     * ``"auto"`` (default): ``"soa"`` unless ``batched_params``.
 
+    ``ctrl_state0``: the controllers' initial states, stacked on a leading axis like the states
+    (a previous run's ``final_ctrl_state``, to go on from where it stopped); by default each
+    vehicle's ``controller.init``.
+
     The passive model with held controls has its own batched kernel: ``passive_rollout``. With
     ``record=False`` only the ends are kept (``time``, ``state``, ``controls`` and
     ``ctrl_states`` are None; final states, controller states, status and fail time remain), so
@@ -448,7 +452,8 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1 (got {chunk})")
     batch = jax.tree.leaves(states)[0].shape[0]
-    for name, tree, on in (("params", params, batched_params), ("inputs", inputs, batched_inputs)):
+    for name, tree, on in (("params", params, batched_params), ("inputs", inputs, batched_inputs),
+                           ("ctrl_state0", ctrl_state0, ctrl_state0 is not None)):
         sizes = {a.shape[0] if a.ndim else None for a in jax.tree.leaves(tree)} if on else set()
         if sizes and sizes != {batch}:
             raise ValueError(f"batched {name} must stack {batch} vehicles on their leading axis, as the states "
@@ -461,22 +466,23 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
         n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
         check_controller_rate(controller, ctrl_dt)
         return soa_rollout_batch(params, env, states, controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0,
-                                 batched_inputs, record, unroll, devices, chunk, _over_devices)
+                                 batched_inputs, record, unroll, devices, chunk, _over_devices, ctrl_state0)
+    own_cs = ctrl_state0 is not None
 
-    def local(p, u, s):
-        own = (p if batched_params else None, u if batched_inputs else None, s)  # what is per vehicle
+    def local(p, u, s, c):
+        own = (p if batched_params else None, u if batched_inputs else None, s, c)  # what is per vehicle
         shared = lambda a, whole: whole if a is None else a
         def one(a):
             traj = rollout(shared(a[0], p), env, a[2], controller, shared(a[1], u), duration, sim_dt, ctrl_dt, t0,
-                           unroll=unroll)
+                           ctrl_state0=a[3] if own_cs else None, unroll=unroll)
             return traj if record else replace(traj, time=None, state=None, controls=None, ctrl_states=None)
 
         return jax.lax.map(one, own, batch_size=None if chunk == 1 else chunk)
 
     lead = P("batch")
     run = _over_devices(local, batch, devices, in_specs=(lead if batched_params else P(),
-                                                         lead if batched_inputs else P(), lead), out_specs=lead)
-    return run(params, inputs, states)
+                                                         lead if batched_inputs else P(), lead, lead), out_specs=lead)
+    return run(params, inputs, states, ctrl_state0 if own_cs else ())
 
 
 __all__ = ["BatchResult", "Kernel", "derivative_soa", "full_chunk", "make_kernel", "passive_derivative", "passive_rollout",

@@ -549,19 +549,20 @@ def _where_batch(good, a, b):
 
 def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, inputs, n_ctrl: int, sub: int,
                 sim_dt: float, ctrl_dt: float, t0, batched_inputs: bool = False, record: bool = True,
-                unroll: int = 1) -> Trajectory:
+                unroll: int = 1, ctrl_state0=None) -> Trajectory:
     """``jax.vmap(sim.rollout)`` of a batch of complete states (batch in front) in the SoA layout.
 
     The same loop as ``sim.rollout`` (n_ctrl + 1 control steps, the last only asks the controller
     for its next command; zero-order hold; RK4; health per vehicle), with the controller called
-    for the whole batch (``jax.vmap``). Returns a Trajectory with the batch in front; with
-    ``record=False`` its time, state, controls and controller states are None.
+    for the whole batch (``jax.vmap``). ``ctrl_state0``: the controllers' initial states, batch
+    in front (default: ``controller.init`` of each vehicle). Returns a Trajectory with the batch
+    in front; with ``record=False`` its time, state, controls and controller states are None.
     """
     k = make_full_kernel(p)
     dynamic = p.servo_model == "dynamic"
     dtype = states.position_e.dtype
     in_u = 0 if batched_inputs else None
-    cs0 = jax.vmap(controller.init, in_axes=(in_u, 0))(inputs, states)
+    cs0 = jax.vmap(controller.init, in_axes=(in_u, 0))(inputs, states) if ctrl_state0 is None else ctrl_state0
     call = jax.vmap(controller, in_axes=(in_u, 0, None, 0))
     x0 = to_soa(states)
     layout = []
@@ -606,7 +607,7 @@ def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, i
 
 def soa_rollout_batch(params: VehicleParams, env: Environment, states: State, controller, inputs, n_ctrl: int,
                       sub: int, sim_dt: float, ctrl_dt: float, t0, batched_inputs: bool, record: bool, unroll: int,
-                      devices: int | None, chunk: int, over_devices) -> Trajectory:
+                      devices: int | None, chunk: int, over_devices, ctrl_state0=None) -> Trajectory:
     """``soa_rollout`` with the batch split over the CPU devices (``over_devices``, batch.py's
     ``_over_devices``) and each device's share run in chunks of ``chunk`` vehicles one after the
     other. A batch larger than a chunk is padded (with copies of its last vehicle, dropped from
@@ -617,27 +618,30 @@ def soa_rollout_batch(params: VehicleParams, env: Environment, states: State, co
     batch = states.position_e.shape[0]
     n_dev = max(1, min(len(jax.devices("cpu")), devices or len(jax.devices("cpu"))))
     padded = batch if batch <= chunk else -(-batch // (n_dev * chunk)) * n_dev * chunk
+    own_cs = ctrl_state0 is not None
     if padded > batch:
         pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], padded - batch, 0)])
         states = jax.tree.map(pad, states)
         inputs = jax.tree.map(pad, inputs) if batched_inputs else inputs
+        ctrl_state0 = jax.tree.map(pad, ctrl_state0) if own_cs else None
 
-    def local(p, e, u, s):
+    def local(p, e, u, s, c):
         b = s.position_e.shape[0]
-        run = lambda uu, ss: soa_rollout(p, e, ss, controller, uu, n_ctrl, sub, sim_dt, ctrl_dt, t0, batched_inputs,
-                                         record, unroll)
+        run = lambda uu, ss, cc: soa_rollout(p, e, ss, controller, uu, n_ctrl, sub, sim_dt, ctrl_dt, t0,
+                                             batched_inputs, record, unroll, cc if own_cs else None)
         if chunk <= 0 or chunk >= b or b % chunk:
-            return run(u, s)
+            return run(u, s, c)
         n = b // chunk
         split = lambda a: a.reshape((n, chunk) + a.shape[1:])
         own = jax.tree.map(split, u) if batched_inputs else None
-        out = jax.lax.map(lambda a: run(u if a[0] is None else a[0], a[1]), (own, jax.tree.map(split, s)))
+        out = jax.lax.map(lambda a: run(u if a[0] is None else a[0], a[1], a[2]),
+                          (own, jax.tree.map(split, s), jax.tree.map(split, c)))
         return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
 
     lead = P("batch")
-    run = over_devices(local, padded, devices, in_specs=(P(), P(), lead if batched_inputs else P(), lead),
+    run = over_devices(local, padded, devices, in_specs=(P(), P(), lead if batched_inputs else P(), lead, lead),
                        out_specs=lead)
-    out = run(params, env, inputs, states)
+    out = run(params, env, inputs, states, ctrl_state0 if own_cs else ())
     return jax.tree.map(lambda a: a[:batch], out) if padded > batch else out
 
 
