@@ -8,7 +8,9 @@ model with Wagner states and the lifting line, dynamic servos (9x9 mass matrix).
 in bench_passive.py: compilation, single vehicle, batch of 4096 in float64 and float32 with
 ``zspuffin.batch.rollout_batch`` (its default, the batched kernel of ``zspuffin.batch_full`` in
 chunks on each CPU device; and ``method="map"``, one single-vehicle rollout at a time on each),
-and jit(vmap(rollout)) on one device.
+and jit(vmap(rollout)) on one device. The single vehicle is also timed in a fresh process with
+ZSPUFFIN_XLA_TUNING=full-single (sim.LLVM_FULL_SINGLE_JAX_0_10: faster for this case, slower for
+batches and for the passive model, so not the default).
 """
 
 from __future__ import annotations
@@ -18,7 +20,14 @@ import argparse
 import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
 from zspuffin.batch import use_all_cores
 
-from common import batch_rate, compile_times, header, rollout_batch_rate, single_rate  # isort: skip
+from common import (  # isort: skip
+    batch_rate,
+    compile_times,
+    header,
+    rollout_batch_rate,
+    single_rate,
+    single_rate_subprocess,
+)
 
 FULL = {f"wings.{w}.strips": 8 for w in ("W1", "W2", "W3", "inner_left", "inner_right")}
 
@@ -37,6 +46,7 @@ def main():
     single = single_rate(FULL, args.single_seconds, args.repeats)
     quasi = single_rate({**FULL, "wing_aero.model": "quasi-steady"}, args.single_seconds, args.repeats)
     ideal = single_rate({**FULL, "servos.model": "ideal"}, args.single_seconds, args.repeats)
+    forced = single_rate_subprocess(FULL, args.single_seconds, args.repeats, {"ZSPUFFIN_XLA_TUNING": "full-single"})
     dtypes = (("float64", jnp.float64), ("float32", jnp.float32))
     soa = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
     spread = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d, method="map")
@@ -48,6 +58,7 @@ def main():
     print(f"  single vehicle, float64              {single:10,.0f} RK4 steps/s   (target >= 75,000)")
     print(f"  ... quasi-steady sections            {quasi:10,.0f} RK4 steps/s")
     print(f"  ... ideal servos (6x6)               {ideal:10,.0f} RK4 steps/s")
+    print(f"  ... ZSPUFFIN_XLA_TUNING=full-single  {forced:10,.0f} RK4 steps/s   (LLVM vectorizes every loop, sim.py)")
     for name, v in batch.items():
         print(f"  batch of {args.batch}, {name}, rollout_batch   {soa[name]:10,.0f} vehicle-steps/s "
               "(target >= 500,000)")

@@ -37,11 +37,12 @@ print(batch_rate(json.loads(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), 
 
 
 def _env(extra: dict | None) -> dict:
-    """The environment for a child process; with ZSPUFFIN_XLA_TUNING=0 also without the XLA flags
-    that importing zspuffin here added to XLA_FLAGS (the child inherits them otherwise)."""
+    """The environment for a child process; with ZSPUFFIN_XLA_TUNING in ``extra`` also without the
+    XLA flags that importing zspuffin here added to XLA_FLAGS (the child inherits them otherwise,
+    and then adds none of its own)."""
     env = dict(os.environ)
     env.update(extra or {})
-    if env.get("ZSPUFFIN_XLA_TUNING") == "0":
+    if "ZSPUFFIN_XLA_TUNING" in (extra or {}):  # the child sets its own flags
         from zspuffin.sim import XLA_CPU_FLAGS_JAX_0_10, XLA_CPU_VECTOR_FLAG, xla_cpu_backend_options
         flags = env.get("XLA_FLAGS", "").split()
         added = {"--xla_backend_extra_options=" + xla_cpu_backend_options(), XLA_CPU_FLAGS_JAX_0_10, XLA_CPU_VECTOR_FLAG}

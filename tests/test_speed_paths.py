@@ -7,6 +7,7 @@ kernel (``zspuffin.batch``) against ``derivative_held``, and ``passive_rollout``
 """
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -394,3 +395,22 @@ def test_batched_full_rollout_in_chunks_and_float32():
            rollout_batch(ideal, ROUGH, states, Hold(), u, 0.1, method="map"), 1e-9, 1e-9)
     with pytest.raises(ValueError, match="method"):
         rollout_batch(p, CALM, states, Hold(), u, 0.2, method="fast")
+
+
+def test_xla_tuning_setting_is_checked_and_full_single_adds_the_llvm_option():
+    import subprocess
+    import sys
+
+    from zspuffin.sim import LLVM_FULL_SINGLE_JAX_0_10, cpu_has_avx512
+
+    show = "import os, zspuffin; print(os.environ.get('XLA_FLAGS', ''))"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    bad = subprocess.run([sys.executable, "-c", show], env=dict(env, ZSPUFFIN_XLA_TUNING="fast"), capture_output=True,
+                         text=True)
+    assert bad.returncode != 0 and "ZSPUFFIN_XLA_TUNING must be one of 0, 1, full-single (got 'fast')" in bad.stderr
+    flags = {v: subprocess.run([sys.executable, "-c", show], env=dict(env, ZSPUFFIN_XLA_TUNING=v), capture_output=True,
+                               text=True, check=True).stdout for v in ("0", "1", "full-single")}
+    assert flags["0"].strip() == ""
+    assert "xla_cpu_small_while_loop_byte_threshold" in flags["1"] and LLVM_FULL_SINGLE_JAX_0_10 not in flags["1"]
+    expected = jax.__version__.startswith("0.10.") and cpu_has_avx512()
+    assert (LLVM_FULL_SINGLE_JAX_0_10 in flags["full-single"]) == expected

@@ -68,10 +68,30 @@ def cpu_has_avx512() -> bool:
         return False
 
 
+# ZSPUFFIN_XLA_TUNING=full-single also makes LLVM vectorize every loop it can at 8 lanes (the
+# 512-bit float64 width), whatever its cost model says. One vehicle of the full model has loops
+# over its 40 strips that need run-time pointer-overlap checks, which LLVM's cost model refuses
+# at so few iterations (it keeps the checks under a tenth of the scalar loop's cost): forced,
+# that vehicle runs 10 % faster, while batches of the full model run 11-14 % and one vehicle of
+# the passive model 20 % slower (alternating runs, 2026-12-15, JAX 0.10.2). Hence not the default.
+LLVM_FULL_SINGLE_JAX_0_10 = "-force-vector-width=8"
+XLA_TUNINGS = ("0", "1", "full-single")
+
+
+def xla_tuning() -> str:
+    """ZSPUFFIN_XLA_TUNING: "1" (default), "0" (none of zspuffin's XLA settings) or "full-single"
+    (the default and LLVM_FULL_SINGLE_JAX_0_10, for single-vehicle runs of the full model)."""
+    value = os.environ.get("ZSPUFFIN_XLA_TUNING", "1")
+    if value not in XLA_TUNINGS:
+        raise ValueError(f"ZSPUFFIN_XLA_TUNING must be one of {', '.join(XLA_TUNINGS)} (got {value!r})")
+    return value
+
+
 def xla_cpu_backend_options() -> str:
     """The backend options zspuffin sets (XLA_CPU_BACKEND_OPTIONS, and LLVM's on JAX 0.10)."""
     if jax.__version__.startswith("0.10."):
-        return XLA_CPU_BACKEND_OPTIONS + "," + LLVM_OPTIONS_JAX_0_10
+        extra = "," + LLVM_FULL_SINGLE_JAX_0_10 if xla_tuning() == "full-single" and cpu_has_avx512() else ""
+        return XLA_CPU_BACKEND_OPTIONS + "," + LLVM_OPTIONS_JAX_0_10 + extra
     return XLA_CPU_BACKEND_OPTIONS
 
 
@@ -80,9 +100,10 @@ def _tune_xla_cpu():
     with AVX-512) to XLA_FLAGS, each unless set there.
 
     XLA reads XLA_FLAGS when JAX starts its CPU backend (the first computation), so this takes
-    effect when zspuffin is imported before anything has run; ZSPUFFIN_XLA_TUNING=0 turns it off.
+    effect when zspuffin is imported before anything has run; ZSPUFFIN_XLA_TUNING=0 turns it off
+    (``xla_tuning``).
     """
-    if os.environ.get("ZSPUFFIN_XLA_TUNING", "1") == "0":
+    if xla_tuning() == "0":
         return
     flags = os.environ.get("XLA_FLAGS", "")
     extra = []
