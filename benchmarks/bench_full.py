@@ -16,9 +16,11 @@ batches and for the passive model, so not the default).
 from __future__ import annotations
 
 import argparse
+import os
 
 import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
 from zspuffin.batch import use_all_cores
+from zspuffin.sim import LLVM_FULL_SINGLE_JAX_0_10, xla_cpu_backend_options
 
 from common import (  # isort: skip
     batch_rate,
@@ -47,6 +49,9 @@ def main():
     quasi = single_rate({**FULL, "wing_aero.model": "quasi-steady"}, args.single_seconds, args.repeats)
     ideal = single_rate({**FULL, "servos.model": "ideal"}, args.single_seconds, args.repeats)
     forced = single_rate_subprocess(FULL, args.single_seconds, args.repeats, {"ZSPUFFIN_XLA_TUNING": "full-single"})
+    os.environ["ZSPUFFIN_XLA_TUNING"] = "full-single"  # (xla_tuning reads it; this process's flags are set)
+    applies = LLVM_FULL_SINGLE_JAX_0_10 in xla_cpu_backend_options()
+    os.environ.pop("ZSPUFFIN_XLA_TUNING")
     dtypes = (("float64", jnp.float64), ("float32", jnp.float32))
     soa = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
     spread = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d, method="map")
@@ -58,7 +63,8 @@ def main():
     print(f"  single vehicle, float64              {single:10,.0f} RK4 steps/s   (target >= 75,000)")
     print(f"  ... quasi-steady sections            {quasi:10,.0f} RK4 steps/s")
     print(f"  ... ideal servos (6x6)               {ideal:10,.0f} RK4 steps/s")
-    print(f"  ... ZSPUFFIN_XLA_TUNING=full-single  {forced:10,.0f} RK4 steps/s   (LLVM vectorizes every loop, sim.py)")
+    what = "LLVM vectorizes every loop, sim.py" if applies else "no effect here: needs JAX 0.10 and AVX-512"
+    print(f"  ... ZSPUFFIN_XLA_TUNING=full-single  {forced:10,.0f} RK4 steps/s   ({what})")
     for name, v in batch.items():
         print(f"  batch of {args.batch}, {name}, rollout_batch   {soa[name]:10,.0f} vehicle-steps/s "
               "(target >= 500,000)")

@@ -38,15 +38,14 @@ print(batch_rate(json.loads(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), 
 
 def _env(extra: dict | None) -> dict:
     """The environment for a child process; with ZSPUFFIN_XLA_TUNING in ``extra`` also without the
-    XLA flags that importing zspuffin here added to XLA_FLAGS (the child inherits them otherwise,
-    and then adds none of its own)."""
+    XLA flags that importing zspuffin here added to XLA_FLAGS (``sim.ADDED_XLA_FLAGS``: the child
+    inherits them otherwise, and then adds none of its own)."""
     env = dict(os.environ)
     env.update(extra or {})
     if "ZSPUFFIN_XLA_TUNING" in (extra or {}):  # the child sets its own flags
-        from zspuffin.sim import XLA_CPU_FLAGS_JAX_0_10, XLA_CPU_VECTOR_FLAG, xla_cpu_backend_options
+        from zspuffin.sim import ADDED_XLA_FLAGS
         flags = env.get("XLA_FLAGS", "").split()
-        added = {"--xla_backend_extra_options=" + xla_cpu_backend_options(), XLA_CPU_FLAGS_JAX_0_10, XLA_CPU_VECTOR_FLAG}
-        env["XLA_FLAGS"] = " ".join(f for f in flags if f not in added)
+        env["XLA_FLAGS"] = " ".join(f for f in flags if f not in ADDED_XLA_FLAGS)  # (the user's own stay)
     return env
 
 

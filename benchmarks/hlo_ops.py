@@ -1,6 +1,6 @@
 """Where a derivative's operations go: XLA's compiled HLO, counted per source line.
 
-    python benchmarks/hlo_ops.py [--model passive|full] [--batch B] [--top 30]
+    python benchmarks/hlo_ops.py [--model passive|full|full-soa] [--batch B] [--top 30]
 
 Compiles one derivative (a single vehicle, or with ``--batch`` the batched passive kernel
 ``zspuffin.batch.derivative_soa`` for B vehicles) with the persistent cache off, and counts the

@@ -134,6 +134,13 @@ cases = [(lambda d: passive_rollout(p, env, states, u, 0.2, devices=d, chunk=2).
          (lambda d: rollout_batch(p, env, states, Hold(), u, 0.2, devices=d), None),
          (lambda d: rollout_batch(ps, env, states, Hold(), us, 0.2, devices=d, chunk=2, batched_params=True,
                                   batched_inputs=True), vm(ps, us, states))]
+from zspuffin.control.gaits import CPGController, cpg_inputs, load_cpg_config
+cfg = load_cpg_config()
+cpg, ci = CPGController(cfg.period_s), cpg_inputs(cfg, [(0.0, "forward")], length=2)
+go = lambda s, dur, t0, cs, d: rollout_batch(p, env, s, cpg, ci, dur, ctrl_dt=cfg.period_s, t0=t0, ctrl_state0=cs,
+                                             devices=d, chunk=2)
+first = go(states, 0.05, 0.0, None, 1)
+cases.append((lambda d: go(first.final_state, 0.05, 0.05, first.final_ctrl_state, d), None))  # controller states
 for f, ref in cases:
     one, two = f(1), f(2)
     assert len(jax.tree.leaves(two)[0].sharding.device_set) == 2

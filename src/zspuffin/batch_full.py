@@ -216,7 +216,11 @@ def _on_wing(point0, hinge, axis, part):
 
 @pytree
 class FullKernel:
-    """The vehicle's constants in the batched layout (trailing batch axis of size 1)."""
+    """The vehicle's constants in the batched layout (trailing batch axis of size 1).
+
+    The fields noted with leading axes (3, 3, ...), (2, 3, ...) or (3, ...), except ``ell_c`` and
+    ``ell_semi``, are nested tuples of arrays along those axes (``_split``): slices of one stacked
+    constant were copied out in every derivative."""
 
     part: jax.Array  # (S, 1) int, each strip's wing [W1, W2, W3, fixed]
     center: jax.Array  # (3, 3, S, 1) mid-chords turning with their wings (``_turning``, hinge point added)

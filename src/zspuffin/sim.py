@@ -80,7 +80,9 @@ XLA_TUNINGS = ("0", "1", "full-single")
 
 def xla_tuning() -> str:
     """ZSPUFFIN_XLA_TUNING: "1" (default), "0" (none of zspuffin's XLA settings) or "full-single"
-    (the default and LLVM_FULL_SINGLE_JAX_0_10, for single-vehicle runs of the full model)."""
+    (the default and LLVM_FULL_SINGLE_JAX_0_10, for single-vehicle runs of the full model). The
+    LLVM option is added only on JAX 0.10, on a CPU with AVX-512, and (like all of zspuffin's
+    backend options) only if XLA_FLAGS does not already carry ``--xla_backend_extra_options``."""
     value = os.environ.get("ZSPUFFIN_XLA_TUNING", "1")
     if value not in XLA_TUNINGS:
         raise ValueError(f"ZSPUFFIN_XLA_TUNING must be one of {', '.join(XLA_TUNINGS)} (got {value!r})")
@@ -115,6 +117,10 @@ def _tune_xla_cpu():
         extra.append(XLA_CPU_VECTOR_FLAG)
     if extra:
         os.environ["XLA_FLAGS"] = " ".join([flags] + extra).strip()
+    ADDED_XLA_FLAGS.extend(extra)
+
+
+ADDED_XLA_FLAGS: list[str] = []  # what _tune_xla_cpu added to XLA_FLAGS in this process
 
 
 _tune_xla_cpu()

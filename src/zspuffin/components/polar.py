@@ -49,7 +49,8 @@ def thin_airfoil_polar(n: int = 721) -> Polar:
     a = np.linspace(-np.pi, np.pi, n)
     cl = np.pi * np.sin(2 * a)
     f = lambda x: jnp.asarray(x, jnp.float64)
-    return Polar(f(a[0]), f(a[1] - a[0]), f([3.0, 8.0]), tuple(f(np.concatenate([c, c])) for c in (cl, 0 * cl, 0 * cl)))
+    columns = (cl, np.zeros(n), np.zeros(n))
+    return Polar(f(a[0]), f(a[1] - a[0]), f([3.0, 8.0]), tuple(f(np.concatenate([c, c])) for c in columns))
 
 
 # ln m = 2 atanh(s), s = (m - 1) / (m + 1), |s| <= 0.172 for m in [sqrt(1/2), sqrt(2)): the series
@@ -79,8 +80,9 @@ def log10(x):
 def polar_coefficients(p: Polar, alpha, reynolds):
     """(C_L, C_D, C_M) at angles of attack alpha (rad, any value) and Reynolds numbers.
 
-    One gather of the four neighbouring table rows (all three coefficients at once); the
-    Reynolds-number cell is found by counting grid points below, not by a search loop.
+    Four gathers of single numbers (the neighbouring grid points) from each coefficient's table,
+    which LLVM vectorizes; the Reynolds-number cell is found by counting grid points below, not
+    by a search loop.
     """
     m = p.log10_re.shape[0]
     n = p.table[0].shape[0] // m
