@@ -16,7 +16,6 @@ batches and for the passive model, so not the default).
 from __future__ import annotations
 
 import argparse
-import os
 
 import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
 from zspuffin.batch import use_all_cores
@@ -49,9 +48,7 @@ def main():
     quasi = single_rate({**FULL, "wing_aero.model": "quasi-steady"}, args.single_seconds, args.repeats)
     ideal = single_rate({**FULL, "servos.model": "ideal"}, args.single_seconds, args.repeats)
     forced = single_rate_subprocess(FULL, args.single_seconds, args.repeats, {"ZSPUFFIN_XLA_TUNING": "full-single"})
-    os.environ["ZSPUFFIN_XLA_TUNING"] = "full-single"  # (xla_tuning reads it; this process's flags are set)
-    applies = LLVM_FULL_SINGLE_JAX_0_10 in xla_cpu_backend_options()
-    os.environ.pop("ZSPUFFIN_XLA_TUNING")
+    applies = LLVM_FULL_SINGLE_JAX_0_10 in xla_cpu_backend_options("full-single")
     dtypes = (("float64", jnp.float64), ("float32", jnp.float32))
     soa = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d) for n, d in dtypes}
     spread = {n: rollout_batch_rate(FULL, args.batch, args.batch_seconds, args.repeats, d, method="map")

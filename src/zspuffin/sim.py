@@ -89,10 +89,12 @@ def xla_tuning() -> str:
     return value
 
 
-def xla_cpu_backend_options() -> str:
-    """The backend options zspuffin sets (XLA_CPU_BACKEND_OPTIONS, and LLVM's on JAX 0.10)."""
+def xla_cpu_backend_options(tuning: str | None = None) -> str:
+    """The backend options zspuffin sets (XLA_CPU_BACKEND_OPTIONS, and LLVM's on JAX 0.10) for a
+    ``tuning`` value of ZSPUFFIN_XLA_TUNING (default: this process's, ``xla_tuning``)."""
+    tuning = xla_tuning() if tuning is None else tuning
     if jax.__version__.startswith("0.10."):
-        extra = "," + LLVM_FULL_SINGLE_JAX_0_10 if xla_tuning() == "full-single" and cpu_has_avx512() else ""
+        extra = "," + LLVM_FULL_SINGLE_JAX_0_10 if tuning == "full-single" and cpu_has_avx512() else ""
         return XLA_CPU_BACKEND_OPTIONS + "," + LLVM_OPTIONS_JAX_0_10 + extra
     return XLA_CPU_BACKEND_OPTIONS
 
