@@ -12,7 +12,7 @@ import dataclasses
 import math
 import os
 from collections.abc import Callable
-from functools import partial
+from functools import cache, partial
 from typing import Any
 
 import jax
@@ -59,8 +59,10 @@ LLVM_OPTIONS_JAX_0_10 = "-runtime-memory-check-threshold=256,-vectorize-memory-c
 XLA_CPU_VECTOR_FLAG = "--xla_cpu_prefer_vector_width=512"
 
 
+@cache
 def cpu_has_avx512() -> bool:
-    """Whether this (Linux) machine's CPU reports AVX-512 Foundation; False where unknown."""
+    """Whether this (Linux) machine's CPU reports AVX-512 Foundation; False where unknown (read
+    once per process)."""
     try:
         with open("/proc/cpuinfo") as f:
             return any(line.startswith("flags") and " avx512f" in line for line in f)
@@ -99,6 +101,9 @@ def xla_cpu_backend_options(tuning: str | None = None) -> str:
     return XLA_CPU_BACKEND_OPTIONS
 
 
+ADDED_XLA_FLAGS: list[str] = []  # what _tune_xla_cpu added to XLA_FLAGS in this process
+
+
 def _tune_xla_cpu():
     """Add xla_cpu_backend_options() (and the YNN setting on JAX 0.10, and 512-bit vectors on a CPU
     with AVX-512) to XLA_FLAGS, each unless set there.
@@ -120,9 +125,6 @@ def _tune_xla_cpu():
     if extra:
         os.environ["XLA_FLAGS"] = " ".join([flags] + extra).strip()
     ADDED_XLA_FLAGS.extend(extra)
-
-
-ADDED_XLA_FLAGS: list[str] = []  # what _tune_xla_cpu added to XLA_FLAGS in this process
 
 
 _tune_xla_cpu()
