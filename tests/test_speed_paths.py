@@ -372,6 +372,39 @@ def test_rollout_batch_goes_on_from_given_controller_states(method, chunk):
         run(states, 2 * dt, 0.0, jax.tree.map(lambda a: a[:2], first.final_ctrl_state))
 
 
+@pytest.mark.parametrize("method", ["soa", "map"])
+def test_given_controller_states_must_match_the_controllers_own(method):
+    """A ctrl_state0 of another structure, shape or dtype than controller.init's is a ValueError
+    naming the leaf (not a scan-carry error from inside JAX), for one vehicle and for batches."""
+    from zspuffin.batch import rollout_batch
+    from zspuffin.control.gaits import CPGController, cpg_inputs, load_cpg_config
+    from zspuffin.sim import rollout
+
+    p = load_vehicle()
+    cfg = load_cpg_config()
+    ctrl, dt = CPGController(cfg.period_s), cfg.period_s
+    inputs = cpg_inputs(cfg, [(0.0, "forward")], length=2)
+    one = rollout(p, CALM, STATES[1], ctrl, inputs, 2 * dt, ctrl_dt=dt)
+    cs = jax.tree.map(lambda a: a[-1], one.ctrl_states)
+    again = rollout(p, CALM, jax.tree.map(lambda a: a[-1], one.state), ctrl, inputs, dt, ctrl_dt=dt, ctrl_state0=cs)
+    assert int(again.status) == 0
+    wrong = {"structure": (cs.phase_rad, cs.amplitude_rad),
+             "shape": dataclasses.replace(cs, amplitude_rad=cs.amplitude_rad[:2]),
+             "dtype": dataclasses.replace(cs, offset_rad=cs.offset_rad.astype(jnp.float32))}
+    for what, bad in wrong.items():
+        with pytest.raises(ValueError, match=r"ctrl_state0.*CPGController\.init" if what == "structure"
+                           else r"ctrl_state0.*(amplitude_rad|offset_rad).*CPGController\.init gives shape"):
+            rollout(p, CALM, STATES[1], ctrl, inputs, dt, ctrl_dt=dt, ctrl_state0=bad)
+    states = _batch([STATES[1], STATES[2]])
+    two = lambda c: jax.tree.map(lambda a: jnp.stack([a, a]), c)
+    ok = rollout_batch(p, CALM, states, ctrl, inputs, dt, ctrl_dt=dt, method=method, ctrl_state0=two(cs), record=False)
+    assert np.all(np.asarray(ok.status) == 0)
+    for what, bad in wrong.items():
+        with pytest.raises(ValueError, match="ctrl_state0"):
+            rollout_batch(p, CALM, states, ctrl, inputs, dt, ctrl_dt=dt, method=method, ctrl_state0=two(bad),
+                          record=False)
+
+
 def test_batched_full_rollout_in_chunks_and_float32():
     from zspuffin.batch import rollout_batch
 

@@ -43,6 +43,7 @@ from .sim import (
     Trajectory,
     _pack,
     _unpack,
+    check_ctrl_state,
     rk4_step,
 )
 from .types import Environment, State, VehicleParams, pytree
@@ -566,7 +567,11 @@ def soa_rollout(p: VehicleParams, env: Environment, states: State, controller, i
     dynamic = p.servo_model == "dynamic"
     dtype = states.position_e.dtype
     in_u = 0 if batched_inputs else None
-    cs0 = jax.vmap(controller.init, in_axes=(in_u, 0))(inputs, states) if ctrl_state0 is None else ctrl_state0
+    cs0 = jax.vmap(controller.init, in_axes=(in_u, 0))(inputs, states)  # (unused if ctrl_state0 is given)
+    if ctrl_state0 is not None:
+        ref = jax.tree.map(lambda a: a[0], cs0)
+        check_ctrl_state(controller, ctrl_state0, ref, states.position_e.shape[0])
+        cs0 = ctrl_state0
     call = jax.vmap(controller, in_axes=(in_u, 0, None, 0))
     x0 = to_soa(states)
     layout = []

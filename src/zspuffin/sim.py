@@ -227,6 +227,25 @@ def check_controller_rate(controller, ctrl_dt: float):
         check(ctrl_dt)
 
 
+def check_ctrl_state(controller, given, expected, batch: int | None = None):
+    """Raise ValueError, naming the first difference, unless ``given`` (a ``ctrl_state0``) has the
+    tree structure, shapes and dtypes of ``expected`` (the controller's own ``init``; with
+    ``batch``, each leaf of ``given`` has the batch in front of ``expected``'s shape)."""
+    name = f"{type(controller).__name__}.init"
+    t_given, t_expected = jax.tree.structure(given), jax.tree.structure(expected)
+    if t_given != t_expected:
+        raise ValueError(f"ctrl_state0 is not a state of this controller: {name} gives {t_expected}, "
+                         f"ctrl_state0 is {t_given}")
+    for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(given), jax.tree.leaves(expected)):
+        want = ((batch,) if batch is not None else ()) + tuple(jnp.shape(b))
+        got, dt_got, dt_want = tuple(jnp.shape(a)), jnp.result_type(a), jnp.result_type(b)
+        typed = hasattr(b, "dtype")  # (a plain number from init takes the given leaf's dtype)
+        if got != want or (typed and dt_got != dt_want):
+            raise ValueError(f"ctrl_state0{jax.tree_util.keystr(path)} has shape {got} and dtype {dt_got}; "
+                             f"{name} gives shape {want} and dtype {dt_want}"
+                             + (f" ({batch} vehicles in front)" if batch is not None else ""))
+
+
 def _healthy(state: State, env: Environment):
     leaves = jax.tree.leaves(state)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
@@ -294,7 +313,10 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
     n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
     check_controller_rate(controller, ctrl_dt)
     state0 = complete_state(params, state0)
-    cs0 = controller.init(inputs, state0) if ctrl_state0 is None else ctrl_state0
+    cs0 = controller.init(inputs, state0)  # (unused if ctrl_state0 is given: XLA drops it)
+    if ctrl_state0 is not None:
+        check_ctrl_state(controller, ctrl_state0, cs0)
+        cs0 = ctrl_state0
     dtype = state0.position_e.dtype
     t0 = jnp.asarray(t0, dtype)
     kernel = None
