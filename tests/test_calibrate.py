@@ -59,6 +59,37 @@ def test_broken_targets_files_are_clear_errors(tmp_path, capsys):
         load_targets(bad)
 
 
+@pytest.mark.parametrize("path,needle", [
+    ("calibration.no_such", "parameters.hull_drag_factor.path: no vehicle parameter 'calibration.no_such'"),
+    ("calibration", "is not a parameter with one number"),
+    ("meta.name", "is not a parameter with one number"),
+    ("wings.W1.strips", "does not take the start values"),
+])
+def test_targets_naming_no_real_parameter_fail_before_the_fit(path, needle, tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(TARGETS.format(speed=1.0).replace('path = "calibration.hull_drag_factor"', f'path = "{path}"'))
+    assert main(["calibrate", "--targets", str(bad), "--out", str(tmp_path / "x.toml")]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err and not (tmp_path / "x.toml").exists()
+
+
+def test_calibrate_checks_its_outputs_first_and_a_missing_metric_is_named(tmp_path, capsys):
+    good = tmp_path / "t.toml"
+    good.write_text(TARGETS.format(speed=1.0))
+    (tmp_path / "folder").mkdir()
+    for argv in (["--out", str(tmp_path / "folder")], ["--out", str(tmp_path / "x.toml"), "--json", str(tmp_path / "folder")]):
+        assert main(["calibrate", "--targets", str(good)] + argv) == 2
+        err = capsys.readouterr().err
+        assert "is a folder" in err and "Traceback" not in err
+    bad = tmp_path / "m.toml"
+    bad.write_text(TARGETS.format(speed=1.0).replace('"mean_speed_mps"', '"no_such_metric"')
+                   .replace("value = 4.0, unit", "value = 0.2, unit"))
+    assert main(["calibrate", "--targets", str(bad), "--out", str(tmp_path / "x.toml"), "--max-evals", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "targets.vectored.metric: scenario 'vectored-propulsion' has no metric 'no_such_metric'" in err
+    assert "mean_speed_mps" in err and not (tmp_path / "x.toml").exists()
+
+
 # --------------------------------------------------------------------------- the shipped vehicle
 def test_shipped_vehicle_is_the_calibrated_one():
     from zspuffin.calibrate import read_record

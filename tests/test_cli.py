@@ -54,12 +54,84 @@ def test_run_writes_trajectory_summary_and_plots(tmp_path, capsys):
     (["run", "drop", "--set", "env.waves.hs=0.2"], "not used by env.waves.kind='flat'"),
     (["run", "drop", "--duration", "-1"], "--duration"),
     (["run", "cpg-transitions", "--set", "sim.ctrl_dt=0.02"], "ctrl_dt must be 0.01 s"),
+    (["run", "drop", "--duration", "1e-12"], "shorter than one control step"),
+    (["run", "drop", "--set", "sim.sim_dt=1e-300"], "physics steps per control step, at most 100000"),
+    (["run", "drop", "--set", "env.waves.kind=jonswap", "--set", "env.waves.seed=99999999999999999999"],
+     "must be between 0 and 2**32 - 1"),
+    (["run", "drop", "--set", "env.bounds_z=[2, 5]"], "scenario 'drop' starts outside env.bounds_xy / env.bounds_z"),
+    (["run", "drop", "--set", "nosuch=1"], "nosuch (override): no such parameter"),
+    (["run", "drop", "--set", "wing_aero.vortex_core=1e-300"], "wing_aero.vortex_core: 1e-300 m makes the lifting line"),
+    (["run", "drop", "--set", "wings.W1.strips=100000"], "wings.W1.strips: must be <= 500"),
 ])
 def test_bad_input_gives_one_clear_message_and_exit_2(argv, needle, tmp_path, capsys):
     code = cli.main(argv + ["--out", str(tmp_path), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2
     assert needle in err and "Traceback" not in err
+
+
+def _one_rotor_vehicle(tmp_path):
+    from zspuffin.params import default_vehicle_path
+
+    lines, out, skip = default_vehicle_path().read_text().splitlines(), [], False
+    for ln in lines:  # drop the [rotors.R2] section
+        if ln.startswith("["):
+            skip = ln.strip() == "[rotors.R2]"
+        if not skip:
+            out.append(ln)
+    path = tmp_path / "one_rotor.toml"
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("scenario", ["vectored-propulsion", "water-exit"])
+def test_a_scenario_the_vehicle_cannot_fly_is_a_clear_error(scenario, tmp_path, capsys):
+    code = cli.main(["run", scenario, "--vehicle", str(_one_rotor_vehicle(tmp_path)), "--out", str(tmp_path / "o"),
+                     "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert f"scenario {scenario!r} cannot be set up for this vehicle" in err and "needs exactly two rotors; the vehicle has 1" in err
+
+
+def test_unusable_output_folder_and_unreadable_vehicle_stop_before_the_run(tmp_path, capsys):
+    afile = tmp_path / "a_file"
+    afile.write_text("x")
+    assert cli.main(["run", "drop", "--out", str(afile), "--quiet"]) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err
+    binary = tmp_path / "v.toml"
+    binary.write_bytes(b"\x80\x81 not text")
+    for argv in (["run", "drop", "--vehicle", str(binary), "--out", str(tmp_path / "o")],
+                 ["rotors", "--vehicle", str(binary)]):
+        assert cli.main(argv + (["--quiet"] if argv[0] == "run" else [])) == 2
+        err = capsys.readouterr().err
+        assert f"{binary}: (file): not a UTF-8 text file" in err and "Traceback" not in err
+    assert cli.main(["rotors", "--json", str(tmp_path)]) == 2  # a folder
+    assert "cannot write" in capsys.readouterr().err
+
+
+def test_failing_metrics_keep_the_trajectory(tmp_path, capsys, monkeypatch):
+    import dataclasses
+
+    from zspuffin import scenarios
+
+    def broken(*args):
+        raise ZeroDivisionError("made to fail")
+
+    monkeypatch.setitem(scenarios.SCENARIOS, "drop", dataclasses.replace(scenarios.SCENARIOS["drop"], metrics=broken))
+    code = cli.main(["run", "drop", "--duration", "0.2", "--out", str(tmp_path), "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 3 and "the metrics of 'drop' failed: ZeroDivisionError: made to fail" in err
+    summ = json.loads((tmp_path / "summary.json").read_text())
+    assert summ["metrics"] == {} and "made to fail" in summ["error"]
+    assert np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1).shape[0] == 21
+
+
+def test_python_dash_m_runs_the_command_line():
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "zspuffin", "scenarios"], capture_output=True, text=True)
+    assert done.returncode == 0 and "vectored-propulsion" in done.stdout
 
 
 def test_non_finite_run_is_reported_and_its_trajectory_kept(tmp_path, capsys):
@@ -81,11 +153,12 @@ def test_waves_and_current_are_accepted(tmp_path):
 
 
 def test_unwritable_output_folder_is_a_clear_error(tmp_path, capsys):
+    """Found before the run (which may be long), not after it."""
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     code = cli.main(["run", "drop", "--duration", "0.1", "--out", str(blocker / "sub"), "--quiet", "--no-plots"])
     err = capsys.readouterr().err
-    assert code == 2 and "cannot write the outputs" in err and "Traceback" not in err
+    assert code == 2 and f"--out {blocker / 'sub'}: {blocker} is not a folder" in err and "Traceback" not in err
 
 
 def test_cpg_transitions_writes_the_oscillator_outputs_plot_and_continuity_metrics(tmp_path):

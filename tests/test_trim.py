@@ -20,20 +20,22 @@ P = load_vehicle()
 
 @pytest.fixture(scope="module")
 def sweep():
-    return trim_sweep(P, [10.0, 22.0, 24.0, 26.0])
+    return trim_sweep(P, [10.0, 18.0, 20.0, 22.0, 24.0, 26.0])
 
 
 def test_trim_exists_above_the_stall_and_not_far_below_it(sweep):
+    """Every speed from 18 m/s up trims: at 20 m/s the start seeded by 22 m/s's trim ends in a
+    local minimum of the residual, and only the restarts (trim.RESTART_AOA_DEG) find the trim."""
     slow, *fast = sweep
     assert not slow["trimmable"]
     assert all(r["trimmable"] for r in fast)
     aoa = [r["aoa_deg"] for r in fast]
-    assert aoa[0] > aoa[1] > aoa[2] > 0  # faster: less incidence for the same lift
+    assert all(a > b for a, b in zip(aoa, aoa[1:])) and aoa[-1] > 0  # faster: less incidence for the same lift
     assert all(0 < r["throttle"] < 1 for r in fast)
 
 
 def test_a_trimmed_vehicle_flies_on_level_by_itself(sweep):
-    row = sweep[2]  # 24 m/s
+    row = sweep[4]  # 24 m/s
     env = make_environment()
     s, u = _trim_state(P, 24.0, jnp.asarray(row["x"]))
     s = replace(s, wagner=_fixed_point(P, env, s, hold_controls(P, u), 6))
@@ -53,7 +55,7 @@ def test_trim_cli_writes_its_table_and_rejects_bad_ranges(tmp_path, capsys):
     rows = json.loads(out.read_text())
     assert [r["airspeed_mps"] for r in rows] == [24.0, 26.0]
     assert {"aoa_deg", "pitch_deg", "throttle", "elevator_deg", "trimmable"} <= set(rows[0])
-    for bad in ["24:20:1", "a:b:c", "10:20:0", "10:20"]:
+    for bad in ["24:20:1", "a:b:c", "10:20:0", "10:20", "1e300:1e300:1"]:
         assert main(["trim", "--speeds", bad]) == 2
         assert "--speeds" in capsys.readouterr().err
     assert parse_speeds("1:2:0.5") == [1.0, 1.5, 2.0]

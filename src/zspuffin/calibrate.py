@@ -35,6 +35,10 @@ class CalibrationFileError(VehicleFileError):
     """A broken targets file; the message names the file, the field and the reason."""
 
 
+class CalibrationError(ValueError):
+    """A fit that has nothing to fit to (every run of a target failed): nothing is written."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Target:
     name: str
@@ -94,47 +98,70 @@ def _targets_from_dict(raw, file):
     return targets, params
 
 
-def model_values(targets, params, x, vehicle=None) -> np.ndarray:
-    """The targets' metrics from the model with the parameters at x."""
+def model_values(targets, params, x, vehicle=None, file: str = "<targets>") -> np.ndarray:
+    """The targets' metrics from the model with the parameters at x (NaN where a run failed).
+    A metric the scenario does not have is a CalibrationFileError naming the target."""
     from .runner import run_scenario
 
     sets = [f"{p.path}={float(v)!r}" for p, v in zip(params, x)]
     out = []
     for t in targets:
         r = run_scenario(t.scenario, duration=t.duration, vehicle=vehicle, overrides=sets)
-        v = r.metrics.get(t.metric)
-        out.append(np.nan if r.status != 0 or v is None else float(v))
+        ok = r.status == 0 and r.error is None
+        if ok and t.metric not in r.metrics:
+            raise CalibrationFileError(file, f"targets.{t.name}.metric", f"scenario {t.scenario!r} has no metric "
+                                       f"{t.metric!r}; it has {', '.join(sorted(r.metrics))}")
+        v = r.metrics.get(t.metric) if ok else None
+        out.append(np.nan if v is None else float(v))
     return np.asarray(out)
 
 
-def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, start=None) -> dict:
-    """Fit the parameters; write the calibrated vehicle file to ``out`` (if given). Returns a report."""
-    from scipy.optimize import least_squares
-
+def start_values(params, vehicle=None, file: str = "<targets>") -> list[float]:
+    """The parameters' values in the vehicle file; a path that is not a real-valued parameter of
+    that file is a CalibrationFileError naming ``parameters.<name>.path``."""
     from .params import load_vehicle, parse_override
 
-    targets, params = load_targets(targets_path)
     raw = read_vehicle_toml(vehicle)
     x0 = []
     for p in params:
         node = raw
         for part in p.path.split("."):
             if not isinstance(node, dict) or part not in node:
-                raise CalibrationFileError(str(targets_path or default_targets_path()), f"parameters.{p.name}.path",
-                                           f"no vehicle parameter {p.path!r}")
+                raise CalibrationFileError(file, f"parameters.{p.name}.path", f"no vehicle parameter {p.path!r}")
             node = node[part]
-        x0.append(float(node["value"]))
-    load_vehicle(vehicle, dict(parse_override(f"{p.path}={v!r}") for p, v in zip(params, x0)))  # checks the paths
+        value = node.get("value") if isinstance(node, dict) else None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CalibrationFileError(file, f"parameters.{p.name}.path",
+                                       f"{p.path!r} is not a parameter with one number as its value")
+        x0.append(float(value))
+    try:  # the loader's own checks (an integer-only parameter, a bound)
+        load_vehicle(vehicle, dict(parse_override(f"{p.path}={v!r}") for p, v in zip(params, x0)))
+    except VehicleFileError as e:
+        raise CalibrationFileError(file, "parameters", f"the vehicle does not take the start values: {e}") from None
+    return x0
+
+
+def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, start=None) -> dict:
+    """Fit the parameters; write the calibrated vehicle file to ``out`` (if given). Returns a report."""
+    from scipy.optimize import least_squares
+
+    targets, params = load_targets(targets_path)
+    file = str(targets_path or default_targets_path())
+    x0 = start_values(params, vehicle, file)
     x0 = np.clip(np.asarray(x0 if start is None else start, float), [p.lower for p in params], [p.upper for p in params])
     measured = np.array([t.value for t in targets])
 
     def residual(x):
-        r = (model_values(targets, params, x, vehicle) - measured) / measured
+        r = (model_values(targets, params, x, vehicle, file) - measured) / measured
         return np.where(np.isfinite(r), r, 10.0)  # a failed run counts as a large miss
 
     sol = least_squares(residual, x0, bounds=([p.lower for p in params], [p.upper for p in params]),
                         diff_step=0.05, max_nfev=max_evals, xtol=1e-4, ftol=1e-6)
-    final = model_values(targets, params, sol.x, vehicle)
+    final = model_values(targets, params, sol.x, vehicle, file)
+    failed = [t.name for t, m in zip(targets, final) if not np.isfinite(m)]
+    if failed:
+        raise CalibrationError(f"the runs of target(s) {', '.join(failed)} fail at the fitted parameters "
+                               f"{dict(zip((p.name for p in params), map(float, sol.x)))}: nothing was written")
     report = {
         "parameters": {p.name: {"path": p.path, "start": float(s), "fitted": float(v), "bounds": [p.lower, p.upper]}
                        for p, s, v in zip(params, x0, sol.x)},
@@ -143,7 +170,11 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
         "evaluations": int(sol.nfev), "converged": bool(sol.success), "message": str(sol.message),
     }
     if out is not None:
-        write_calibrated(vehicle, out, report)
+        try:
+            write_calibrated(vehicle, out, report)
+        except ValueError as e:  # (the fit is not lost: its values are in the message)
+            fitted = {k: v["fitted"] for k, v in report["parameters"].items()}
+            raise CalibrationError(f"fitted {fitted}, but {out} cannot be written: {e}") from None
     return report
 
 
@@ -187,7 +218,9 @@ def _section_span(lines, section):
 
 def _replace_value(lines, section, key, value, note):
     start, end = _section_span(lines, section)
-    pattern = re.compile(rf"^{re.escape(key)}\s*=\s*\{{.*\}}\s*$")
+    if start is None:
+        raise ValueError(f"no section [{section}] written as such in the vehicle file")
+    pattern = re.compile(rf"^{re.escape(key)}\s*=\s*\{{.*\}}\s*(#.*)?$")
     for i in range(start + 1, end):
         if pattern.match(lines[i]):
             unit = re.search(r'unit\s*=\s*"([^"]*)"', lines[i]).group(1)
@@ -202,6 +235,8 @@ def _replace_value(lines, section, key, value, note):
 
 def _append_to_section(lines, section, new):
     start, end = _section_span(lines, section)
+    if start is None:  # a vehicle file without the section: it is added at the end
+        return list(lines) + ["", f"[{section}]"] + new
     keep = [ln for ln in lines[start + 1:end] if not ln.startswith("record_")]
     tail = []  # blank and comment lines at the end belong to the next section's heading
     while keep and (not keep[-1].strip() or keep[-1].lstrip().startswith("#")):

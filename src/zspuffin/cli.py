@@ -101,13 +101,17 @@ def main(argv=None) -> int:
     if args.command == "reproduce":
         return _reproduce(args)
 
+    out = Path(args.out)
+    problem = writable_folder(out)  # before the run, so that no simulation is thrown away
+    if problem:
+        print(f"zspuffin: error: --out {out}: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         res = run_scenario(args.scenario, duration=args.duration, vehicle=args.vehicle,
                            overrides=args.overrides, progress=not args.quiet)
     except (ConfigError, VehicleFileError) as e:
         print(f"zspuffin: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    out = Path(args.out)
     try:
         summ = write_outputs(res, out, Path(args.json) if args.json else None, plots=not args.no_plots)
     except OSError as e:
@@ -124,7 +128,33 @@ def main(argv=None) -> int:
         print(f"zspuffin: run failed: {summ['status']} at t = {res.fail_time:.3f} s; "
               f"the trajectory up to the last healthy state is in {out}/trajectory.csv", file=sys.stderr)
         return EXIT_RUN_FAILED
+    if res.error is not None:
+        print(f"zspuffin: error: {res.error}; the trajectory is in {out}/trajectory.csv", file=sys.stderr)
+        return EXIT_RUN_FAILED
     return 0
+
+
+def writable_folder(path: Path) -> str | None:
+    """Why ``path`` cannot be (made) a folder to write in, or None."""
+    import os
+
+    if path.exists() and not path.is_dir():
+        return "exists and is not a folder"
+    top = path
+    while not top.exists():
+        top = top.parent
+    if not top.is_dir():
+        return f"{top} is not a folder"
+    if not os.access(top, os.W_OK | os.X_OK):
+        return f"{top} is not writable"
+    return None
+
+
+def writable_file(path: Path) -> str | None:
+    """Why a file cannot be written at ``path``, or None (its folder may still have to be made)."""
+    if path.is_dir():
+        return "is a folder"
+    return writable_folder(path.parent)
 
 
 def _rotors(args) -> int:
@@ -158,8 +188,15 @@ def _rotors(args) -> int:
             print(f"  {r['duty']:8.2f} {r['thrust_N']:9.2f} {r['total_thrust_N']:8.2f} {r['speed_rpm']:7.0f} {r['current_A']:9.1f} "
                   f"{r['battery_V']:9.2f} {r['shaft_power_W']:8.1f} {r['electrical_power_W']:10.1f}")
     if args.json:
-        Path(args.json).write_text(json.dumps(table, indent=2) + "\n")
+        try:
+            Path(args.json).write_text(json.dumps(table, indent=2) + "\n")
+        except OSError as e:
+            print(f"zspuffin: error: cannot write {args.json}: {e.strerror or e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     return 0
+
+
+MAX_TRIM_SPEED = 300.0  # m/s
 
 
 def parse_speeds(text: str) -> list[float]:
@@ -173,6 +210,8 @@ def parse_speeds(text: str) -> list[float]:
         raise ValueError(f"--speeds {text!r}: expected A:B:STEP (three numbers, m/s)") from None
     if not all(math.isfinite(x) for x in (a, b, step)) or step <= 0 or a <= 0 or b < a:
         raise ValueError(f"--speeds {text!r}: need 0 < A <= B and STEP > 0")
+    if b > MAX_TRIM_SPEED:
+        raise ValueError(f"--speeds {text!r}: at most {MAX_TRIM_SPEED:g} m/s (the model's air is incompressible)")
     n = int(math.floor((b - a) / step + 1e-9)) + 1
     if n > 200:
         raise ValueError(f"--speeds {text!r}: {n} speeds, at most 200")
@@ -203,7 +242,10 @@ def _trim(args) -> int:
         else:
             print(f"  {r['airspeed_mps']:12.2f}   not trimmable (residual {r['residual']:.3g})")
     if args.json:
-        out = [{k: v for k, v in r.items() if k != "x"} for r in rows]
+        import math
+
+        finite = lambda v: None if isinstance(v, float) and not math.isfinite(v) else v  # (JSON has no NaN)
+        out = [{k: finite(v) for k, v in r.items() if k != "x"} for r in rows]
         try:
             Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
         except OSError as e:
@@ -215,22 +257,34 @@ def _trim(args) -> int:
 def _calibrate(args) -> int:
     import json
 
-    from .calibrate import calibrate, load_targets
+    from .calibrate import CalibrationError, calibrate, default_targets_path, load_targets, start_values
     from .params import VehicleFileError, load_vehicle
 
     if args.max_evals < 1:
         print(f"zspuffin: error: --max-evals {args.max_evals}: must be at least 1", file=sys.stderr)
         return EXIT_BAD_INPUT
-    try:
-        load_targets(args.targets)
+    out = Path(args.out)
+    try:  # everything that can be checked before the fit (which takes minutes)
+        _, params = load_targets(args.targets)
         load_vehicle(args.vehicle)
-        out = Path(args.out)
-        if not out.parent.exists():
-            raise OSError(f"no folder {out.parent}")
+        start_values(params, args.vehicle, str(args.targets or default_targets_path()))
+        if not out.parent.is_dir():
+            raise OSError(f"--out {out}: no folder {out.parent}")
+        for option, path in (("--out", out), ("--json", Path(args.json) if args.json else None)):
+            problem = writable_file(path) if path is not None else None
+            if problem:
+                raise OSError(f"{option} {path}: {problem}")
     except (VehicleFileError, OSError) as e:
         print(f"zspuffin: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    report = calibrate(args.targets, args.vehicle, out, args.max_evals)
+    try:
+        report = calibrate(args.targets, args.vehicle, out, args.max_evals)
+    except (VehicleFileError, CalibrationError) as e:
+        print(f"zspuffin: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT if isinstance(e, VehicleFileError) else EXIT_RUN_FAILED
+    except OSError as e:
+        print(f"zspuffin: error: cannot write {e.filename or out}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     for name, p in report["parameters"].items():
         print(f"  {name} ({p['path']}): {p['start']:.4g} -> {p['fitted']:.4g}   bounds {p['bounds']}")
     for name, t in report["targets"].items():
@@ -238,7 +292,12 @@ def _calibrate(args) -> int:
               f"[{t['scenario']} {t['metric']}]")
     print(f"  {report['evaluations']} evaluations; {report['message']}; wrote {out}")
     if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+        try:
+            Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+        except OSError as e:
+            print(f"zspuffin: error: cannot write {args.json}: {e.strerror or e} (the calibrated vehicle is in {out})",
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
     return 0
 
 

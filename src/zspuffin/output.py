@@ -71,6 +71,7 @@ def summary(res: RunResult) -> dict:
             "rotor_speed_radps": np.asarray(f.rotor_speed),
         },
         "metrics": res.metrics,
+        **({"error": res.error} if res.error is not None else {}),
         "settings": res.settings,
     })
 

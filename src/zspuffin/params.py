@@ -34,6 +34,9 @@ VECTORED_THROTTLE_DEFAULT = 0.5  # -, pilot throttle of the timed vectored run w
 NACA4_AREA_FACTOR = 0.6851  # section area of a NACA 4-digit profile = 0.6851 * t * c
 
 
+MAX_STRIPS = 500  # per wing: the lifting line's matrix grows with the square of all strips
+
+
 class VehicleFileError(ValueError):
     """A vehicle file (or an override of it) is broken; the message names file, field, reason."""
 
@@ -173,12 +176,13 @@ def apply_overrides(raw: dict, overrides: dict[str, Any], file: str) -> dict:
         parts = path.split(".")
         for i, p in enumerate(parts):
             if not isinstance(node, dict) or p not in node:
-                raise VehicleFileError(file, path, f"no such parameter (no '{p}' under '{'.'.join(parts[:i]) or 'top level'}')")
+                raise VehicleFileError(file, f"{path} (override)",
+                                       f"no such parameter (no '{p}' under '{'.'.join(parts[:i]) or 'top level'}')")
             if i == len(parts) - 1:
                 if isinstance(node[p], dict) and "value" in node[p]:
                     node[p]["value"] = value
                 elif isinstance(node[p], dict):
-                    raise VehicleFileError(file, path, "is a section, not a parameter")
+                    raise VehicleFileError(file, f"{path} (override)", "is a section, not a parameter")
                 else:
                     node[p] = value
             else:
@@ -196,6 +200,8 @@ def read_toml(path: str | Path, error: type = None) -> dict:
         text = path.read_text()
     except OSError as e:
         raise error(str(path), "(file)", f"cannot be read: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise error(str(path), "(file)", f"not a UTF-8 text file (byte {e.start}: {e.reason})") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -261,7 +267,11 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     servos, servo_model = _servos(top.sub("servos")) if "servos" in raw else _servos(None)
     wing_aero, wing_model, downwash, core = _wing_aero(top.sub("wing_aero")) if "wing_aero" in raw else _wing_aero(None)
     if downwash == "lifting-line" and len(wings["chord"]):
-        wings["induced"] = lifting_line_matrix(wings, core)
+        with np.errstate(all="ignore"):
+            wings["induced"] = lifting_line_matrix(wings, core)
+        if not np.all(np.isfinite(wings["induced"])):
+            top.fail("wing_aero.vortex_core", f"{core:g} m makes the lifting line's influence matrix non-finite "
+                     "(too small a vortex core)")
 
     # Centre of buoyancy when fully submerged must lie inside the hull.
     vol = np.concatenate([cells["volume"], ellipsoids["volume"], wings["volume"]])
@@ -451,7 +461,7 @@ def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
         hinge = w.param("hinge_point", "m", (3,))
         axis = w.param("hinge_axis", "-", (3,))
         xh = float(w.param("hinge_chord_fraction", "-", minimum=0.0, maximum=1.0))
-        n = w.param("strips", "-", integer=True, minimum=1)
+        n = w.param("strips", "-", integer=True, minimum=1, maximum=MAX_STRIPS)
         flooded = float(w.param("flooded_fraction", "-", minimum=0.0, maximum=1.0))
         w.done()
         if abs(y1 - y0) <= 0:
@@ -665,6 +675,8 @@ def _spheroid_added_mass(sec: _Section, prim, rho=1000.0):
     a, b, c = prim["semi_axes"]
     if a < max(b, c) * (1 - 1e-12):
         sec.fail(f"hull.{prim['name']}.semi_axes", "the longest semi-axis must be along x (prolate spheroid added mass)")
+    if min(b, c) < 1e-3 * a:
+        sec.fail(f"hull.{prim['name']}.semi_axes", "a semi-axis under 1/1000 of the longest (not a hull)")
     b_eq = math.sqrt(b * c)
     k1, k2, kp = spheroid_k_factors(a, b_eq)
     m = rho * 4.0 / 3.0 * math.pi * a * b_eq * b_eq

@@ -370,6 +370,8 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
                 entry["computed_over"] += f" (this run: {a:.2f} to {b:.2f} s)"
             if res.status != 0:
                 entry["status"] = f"failed: {status_message(res.status)} at t = {res.fail_time:.3f} s"
+            elif res.error is not None:
+                entry["status"] = f"error: {res.error}"
             elif bad:
                 entry["status"] = f"failed: non-finite metric(s) {', '.join(bad)}"
             if name == "cpg-transitions" and res.report is not None:

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import environment as envm
 from . import scenarios as scen
-from .params import load_vehicle, parse_override
+from .params import VehicleFileError, load_vehicle, parse_override
 from .sim import STATUS_MESSAGES, STATUS_OK, check_controller_rate, rollout, steps_for, to_dtype
 from .types import Environment, complete_state
 
@@ -27,16 +27,25 @@ class ConfigError(ValueError):
     """A bad option or --set value (not a vehicle-file problem)."""
 
 
+MAX_SUBSTEPS = 100_000  # physics steps per control step (sim.ctrl_dt / sim.sim_dt)
+
+
+def _inside_bounds(state, env: Environment) -> bool:
+    p = np.asarray(state.position_e, float)
+    lo, hi = (float(x) for x in np.asarray(env.bounds_z))
+    return bool(np.all(np.abs(p[:2]) <= float(env.bounds_xy)) and lo <= p[2] <= hi)
+
+
 ENV_KEYS = {
     "rho_water": "positive", "rho_air": "positive", "water_depth": "positive", "gravity": "positive",
     "wind_e": "vec3", "current_e": "vec3",
     "waves.kind": ("flat", "regular", "jonswap"), "waves.height": "nonneg", "waves.period": "positive",
     "waves.hs": "nonneg", "waves.tp": "positive", "waves.direction_deg": "number",
-    "waves.components": "count", "waves.seed": "int", "waves.gamma": "positive",
+    "waves.components": "count", "waves.seed": "seed", "waves.gamma": "positive",
     "bounds_xy": "positive", "bounds_z": "vec2",
 }
 SIM_KEYS = {"sim_dt": "positive", "ctrl_dt": "positive", "precision": ("float64", "float32"),
-            "state": ("true", "sensed"), "sensor_seed": "int"}
+            "state": ("true", "sensed"), "sensor_seed": "seed"}
 
 
 def _check(path: str, kind, value):
@@ -45,11 +54,13 @@ def _check(path: str, kind, value):
         if value not in kind:
             raise bad(f"expected one of {', '.join(kind)}")
         return value
-    if kind in ("count", "int"):
+    if kind in ("count", "seed"):
         if isinstance(value, bool) or not isinstance(value, int):
             raise bad("expected an integer")
-        if kind == "count" and value < 1:
-            raise bad("must be >= 1")
+        if kind == "count" and not 1 <= value <= 10_000:
+            raise bad("must be between 1 and 10000")
+        if kind == "seed" and not 0 <= value < 2**32:
+            raise bad("must be between 0 and 2**32 - 1")
         return value
     if kind in ("vec3", "vec2"):
         n = int(kind[-1])
@@ -133,6 +144,7 @@ class RunResult:
     settings: dict
     ctrl_states: Any = None  # the controller's state at each row (a pytree of numpy arrays)
     report: Any = None  # the scenario's ControllerReport (extra columns, plots, events), if any
+    error: str | None = None  # why the metrics could not be computed (the trajectory is still here)
 
 
 @partial(jax.jit, static_argnums=0)
@@ -162,30 +174,47 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         raise ConfigError(str(e.args[0])) from None
     veh_over, env_set, sim_set = split_overrides(list(overrides))
     params = load_vehicle(vehicle, veh_over)
-    env = build_environment(env_set)
+    try:
+        env = build_environment(env_set)
+    except ConfigError:
+        raise
+    except (ValueError, OverflowError, FloatingPointError) as e:
+        raise ConfigError(f"--set env.*: the environment cannot be built from {env_set}: {e}") from None
     sim_dt = sim_set.get("sim_dt", 1e-3)
     ctrl_dt = sim_set.get("ctrl_dt", 1e-2)
     duration = sc.duration_s if duration is None else duration
     if not (math.isfinite(duration) and duration > 0):
         raise ConfigError(f"--duration {duration}: must be a positive number of seconds")
     try:
-        n_ctrl, _ = steps_for(duration, sim_dt, ctrl_dt)
+        n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
         check_controller_rate(sc.controller, ctrl_dt)  # (the sensed wrapper checks the same)
-    except ValueError as e:
+    except (ValueError, OverflowError) as e:
         raise ConfigError(str(e)) from None
+    if n_ctrl < 1:
+        raise ConfigError(f"--duration {duration:g}: shorter than one control step (sim.ctrl_dt = {ctrl_dt:g} s)")
+    if sub > MAX_SUBSTEPS:
+        raise ConfigError(f"--set sim.sim_dt={sim_dt:g}: {sub} physics steps per control step, at most {MAX_SUBSTEPS}")
     dtype = jnp.float32 if sim_set.get("precision") == "float32" else jnp.float64
-    state = to_dtype(complete_state(params, sc.initial_state(params, env)), dtype)
-    p_run, env_run = to_dtype(params, dtype), to_dtype(env, dtype)
-    controller, inner_inputs = sc.controller, sc.inputs(params)
-    inputs = inner_inputs
     sensed = sim_set.get("state", "true") == "sensed"
-    if sensed:  # the controller sees the sensors' estimate (control/sensors.py), not the true state
-        from .control.sensors import Sensed, load_sensors, sensed_inputs
-
-        controller = Sensed(controller, "sensed")
-        inputs = sensed_inputs(inner_inputs, load_sensors(vehicle=params), env, sim_set.get("sensor_seed", 0))
-    elif "sensor_seed" in sim_set:
+    if "sensor_seed" in sim_set and not sensed:
         raise ConfigError("--set sim.sensor_seed: only used with sim.state=sensed")
+    try:  # the scenario's set-up for this vehicle (a trim, an allocation, a rotor count) may not exist
+        state = to_dtype(complete_state(params, sc.initial_state(params, env)), dtype)
+        controller, inner_inputs = sc.controller, sc.inputs(params)
+        inputs = inner_inputs
+        if sensed:  # the controller sees the sensors' estimate (control/sensors.py), not the true state
+            from .control.sensors import Sensed, load_sensors, sensed_inputs
+
+            controller = Sensed(controller, "sensed")
+            inputs = sensed_inputs(inner_inputs, load_sensors(vehicle=params), env, sim_set.get("sensor_seed", 0))
+    except VehicleFileError:
+        raise
+    except ValueError as e:
+        raise ConfigError(f"scenario {name!r} cannot be set up for this vehicle: {e}") from None
+    if not _inside_bounds(state, env):
+        raise ConfigError(f"scenario {name!r} starts outside env.bounds_xy / env.bounds_z (its initial position "
+                          f"{[round(float(x), 3) for x in state.position_e]} m)")
+    p_run, env_run = to_dtype(params, dtype), to_dtype(env, dtype)
     inputs = to_dtype(inputs, dtype)
     own_inputs = inputs.inner if sensed else inputs  # what the scenario's report reads
     own = None  # with a shared structure: the scenario's controller states out of the supervisor's
@@ -235,23 +264,27 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
     us = jax.tree.map(cat, *controls)
     cst = jax.tree.map(cat, *ctrl_states)
     if fail_time is not None:  # rows after the failure repeat the last healthy state: drop them
-        valid = int(np.sum(t <= fail_time - ctrl_dt + 1e-9 * ctrl_dt))
+        valid = max(1, int(np.sum(t <= fail_time - ctrl_dt + 1e-9 * ctrl_dt)))  # (the start at least)
         t, st, us, cst = t[:valid], *(jax.tree.map(lambda a: a[:valid], x) for x in (st, us, cst))
     final64 = to_dtype(jax.tree.map(jnp.asarray, state), jnp.float64)
-    metrics = sc.metrics(params, env, t, st, us, final64)
     # the scenario's report reads its own controller's states and inputs (inside the sensed wrapper's)
     cst = own(cst) if own is not None else cst
     cst_own = cst.inner if sensed else cst
-    report = sc.controller_report(own_inputs, t, cst_own) if sc.controller_report is not None else None
-    if report is not None:
-        metrics = {**metrics, **report.metrics}
-    if sc.combine is not None:
-        metrics = sc.combine(metrics)
+    metrics, report, error = {}, None, None
+    try:  # a metric that fails must not cost the trajectory: the error goes with the result
+        metrics = sc.metrics(params, env, t, st, us, final64)
+        report = sc.controller_report(own_inputs, t, cst_own) if sc.controller_report is not None else None
+        if report is not None:
+            metrics = {**metrics, **report.metrics}
+        if sc.combine is not None:
+            metrics = sc.combine(metrics)
+    except Exception as e:  # noqa: BLE001 (reported by the caller; the run's outputs are still written)
+        error = f"the metrics of {name!r} failed: {type(e).__name__}: {e}"
     settings = {"duration_s": duration, "sim_dt_s": sim_dt, "ctrl_dt_s": ctrl_dt,
                 "precision": "float32" if dtype == jnp.float32 else "float64",
                 "vehicle": vehicle or "zs_puffin (built-in)", "overrides": list(overrides),
                 "state_source": "sensed" if sensed else "true", "shared_rollout": own is not None}
-    return RunResult(name, t, st, us, status, fail_time, final64, wall, metrics, settings, cst, report)
+    return RunResult(name, t, st, us, status, fail_time, final64, wall, metrics, settings, cst, report, error)
 
 
 def status_message(status: int) -> str:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .control.gaits import CPGController, cpg_inputs, continuity_metrics, load_cpg_config
 from .control.cpg import cpg_output
-from .control.flight import (WaterExitController, exit_inputs, load_flight_config, make_allocation, throttle_for,
+from .control.flight import (WaterExitController, check_two_rotors, exit_inputs, load_flight_config, make_allocation, throttle_for,
                              transition_inputs)
 from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_inputs
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
@@ -188,6 +188,11 @@ VECTORED_PROFILE = (
 VECTORED_STEADY_FROM_S = 3.0  # after the throttle ramp, the dive and the level-off (and 1 s to settle)
 VECTORED_TIMED_DISTANCE_M = 2.0  # the paper times a fixed distance without giving it: a pool-side 2 m (estimate)
 VECTORED_CRUISE_FROM_S = 2.5  # s: the timed part's throttle is reached (0.5 s ramp from the script's)
+
+
+def _vectored_inputs(p: VehicleParams):
+    check_two_rotors(p, "the vectored mixer")
+    return vectored_inputs(VECTORED, vectored_profile(p))
 
 
 def vectored_profile(p: VehicleParams):
@@ -444,7 +449,7 @@ SCENARIOS: dict[str, Scenario] = {
                  cpg_report(CPG_TRANSITIONS, _CPG_CONTROLLER)),
         Scenario("vectored-propulsion", "floating at the surface, the pilot script runs the rotors under water through "
                  "the mixer: throttle up, dive, level off, stick centred; speed and attitude over the steady part",
-                 8.0, _floating_state, VectoredController(), lambda p: vectored_inputs(VECTORED, vectored_profile(p)),
+                 8.0, _floating_state, VectoredController(), _vectored_inputs,
                  vectored_metrics(VECTORED_STEADY_FROM_S, VECTORED_TIMED_DISTANCE_M), vectored_report),
         Scenario("water-exit", "belly-sitter take-off: floating, W1 and W2 at their extreme tilt, thrust up; the "
                  "vehicle pitches up out of the water and the hover controller holds it in vertical flight",

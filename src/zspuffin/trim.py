@@ -104,16 +104,38 @@ def make_residual(p: VehicleParams, env: Environment):
     return residual
 
 
+# incidences (deg) the solver starts from when the first start does not trim: the section's lift
+# curve is strongly nonlinear (docs/model.md), and a start on the wrong side of a kink ends in a
+# local minimum of the residual at speeds that do trim
+RESTART_AOA_DEG = (12.0, 8.0, 16.0, 4.0)
+
+
 def trim_level(p: VehicleParams, speed: float, env: Environment | None = None, guess=None, residual=None) -> dict:
-    """Trim at one airspeed (m/s). Returns a dict of the trimmed values (or trimmable False)."""
+    """Trim at one airspeed (m/s). Returns a dict of the trimmed values (or trimmable False).
+
+    Starts from ``guess`` (default 5 deg, throttle 0.3); if that does not trim, from each of
+    ``RESTART_AOA_DEG`` in turn, and keeps the first trim (or the smallest residual)."""
     from scipy.optimize import least_squares
 
     env = make_environment() if env is None else env
     res = make_residual(p, env) if residual is None else residual
     f = lambda x: np.asarray(res(x, speed))
-    x0 = np.array([math.radians(5.0), 0.3, 0.0, 1500.0]) if guess is None else np.asarray(guess, float)
-    sol = least_squares(f, np.clip(x0, *BOUNDS), bounds=BOUNDS, x_scale=np.array([0.1, 0.1, 0.1, 500.0]),
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+    first = np.array([math.radians(5.0), 0.3, 0.0, 1500.0]) if guess is None else np.asarray(guess, float)
+    best = None
+    for x0 in [first] + [np.array([math.radians(a), 0.4, 0.0, 1500.0]) for a in RESTART_AOA_DEG]:
+        if not np.all(np.isfinite(f(np.clip(x0, *BOUNDS)))):  # (an airspeed the model cannot take)
+            continue
+        sol = least_squares(f, np.clip(x0, *BOUNDS), bounds=BOUNDS, x_scale=np.array([0.1, 0.1, 0.1, 500.0]),
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+        if best is None or np.linalg.norm(sol.fun) < np.linalg.norm(best.fun):
+            best = sol
+        if np.linalg.norm(sol.fun) < TOLERANCE:
+            break
+    if best is None:
+        return {"airspeed_mps": float(speed), "trimmable": False, "aoa_deg": math.nan, "pitch_deg": math.nan,
+                "throttle": math.nan, "elevator_deg": math.nan, "rotor_speed_rpm": math.nan, "residual": math.inf,
+                "x": first.tolist()}
+    sol = best
     alpha, duty, elevator, w_rot = sol.x
     norm = float(np.linalg.norm(sol.fun))
     return {"airspeed_mps": float(speed), "trimmable": bool(norm < TOLERANCE), "aoa_deg": math.degrees(alpha),

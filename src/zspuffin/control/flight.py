@@ -131,11 +131,17 @@ class Allocation:
     table_duty: jnp.ndarray  # (n,) -
 
 
+def check_two_rotors(p: VehicleParams, what: str):
+    """ValueError unless the vehicle has the two rotors R1, R2 that ``what`` drives."""
+    n = p.rotors.diameter.shape[0]
+    if n != 2:
+        raise ValueError(f"{what} needs exactly two rotors; the vehicle has {n}")
+
+
 def effectiveness(p: VehicleParams) -> np.ndarray:
     """The 4x4 map [u_1, u_2, v_1, v_2] -> [F_x, M_x, M_y, M_z] of a two-rotor tilt-rotor."""
     r = p.rotors
-    if r.diameter.shape[0] != 2:
-        raise ValueError("the tilt-rotor allocation needs exactly two rotors")
+    check_two_rotors(p, "the tilt-rotor allocation")
     y = np.asarray(r.hub0_b)[:, 1]
     x_h, z_h = np.asarray(r.hinge_b)[:, 0], np.asarray(r.hinge_b)[:, 2]
     s = np.asarray(r.spin)
@@ -152,6 +158,7 @@ def make_allocation(p: VehicleParams, cfg: FlightConfig, rho_air: float = 1.204,
     """Invert the effectiveness map and tabulate static thrust against throttle in air."""
     from ..components.rotor import static_table
 
+    check_two_rotors(p, "the tilt-rotor allocation")
     duties = np.linspace(0.0, 1.0, n_table)
     rows = static_table(p.rotors, p.battery, rho_air, duties)
     thrust = np.array([row["thrust_N"] for row in rows])
