@@ -57,6 +57,9 @@ def test_broken_targets_files_are_clear_errors(tmp_path, capsys):
     bad.write_text(four)
     with pytest.raises(VehicleFileError, match="between 1 and 3"):
         load_targets(bad)
+    bad.write_text(TARGETS.format(speed=1.0).replace("value = 4.0, unit", "value = 1e-12, unit"))
+    with pytest.raises(VehicleFileError, match=r"targets.vectored.duration: must be >= 0.01"):
+        load_targets(bad)
 
 
 @pytest.mark.parametrize("path,needle", [

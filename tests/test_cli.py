@@ -55,9 +55,10 @@ def test_run_writes_trajectory_summary_and_plots(tmp_path, capsys):
     (["run", "drop", "--duration", "-1"], "--duration"),
     (["run", "cpg-transitions", "--set", "sim.ctrl_dt=0.02"], "ctrl_dt must be 0.01 s"),
     (["run", "drop", "--duration", "1e-12"], "shorter than one control step"),
+    (["run", "drop", "--duration", "1e300"], "at most 10000000 in one run"),
     (["run", "drop", "--set", "sim.sim_dt=1e-300"], "physics steps per control step, at most 100000"),
     (["run", "drop", "--set", "env.waves.kind=jonswap", "--set", "env.waves.seed=99999999999999999999"],
-     "must be between 0 and 2**32 - 1"),
+     "must be between -2**31 and 2**32 - 1"),
     (["run", "drop", "--set", "env.bounds_z=[2, 5]"], "scenario 'drop' starts outside env.bounds_xy / env.bounds_z"),
     (["run", "drop", "--set", "nosuch=1"], "nosuch (override): no such parameter"),
     (["run", "drop", "--set", "wing_aero.vortex_core=1e-300"], "wing_aero.vortex_core: 1e-300 m makes the lifting line"),
@@ -98,6 +99,8 @@ def test_unusable_output_folder_and_unreadable_vehicle_stop_before_the_run(tmp_p
     afile.write_text("x")
     assert cli.main(["run", "drop", "--out", str(afile), "--quiet"]) == 2
     assert "exists and is not a folder" in capsys.readouterr().err
+    assert cli.main(["run", "drop", "--out", str(tmp_path / "o"), "--json", str(tmp_path), "--quiet"]) == 2
+    assert f"--json {tmp_path}: is a folder" in capsys.readouterr().err and not (tmp_path / "o").exists()
     binary = tmp_path / "v.toml"
     binary.write_bytes(b"\x80\x81 not text")
     for argv in (["run", "drop", "--vehicle", str(binary), "--out", str(tmp_path / "o")],

@@ -372,6 +372,29 @@ def test_rollout_batch_goes_on_from_given_controller_states(method, chunk):
         run(states, 2 * dt, 0.0, jax.tree.map(lambda a: a[:2], first.final_ctrl_state))
 
 
+@dataclasses.dataclass(frozen=True)
+class _Counter:
+    """A controller whose init gives a weakly typed number; its steps mix in the state, so the
+    scan carry takes the run's dtype (float32 in a float32 run)."""
+
+    def init(self, inputs, state):
+        return {"n": jnp.asarray(0.0)}
+
+    def __call__(self, inputs, cs, t, state):
+        return {"n": cs["n"] + 1.0 + 0.0 * state.position_e[0]}, inputs
+
+
+def test_a_weakly_typed_controller_state_goes_on_in_float32():
+    from zspuffin.sim import rollout
+
+    p, env = to_dtype(load_vehicle(), jnp.float32), to_dtype(CALM, jnp.float32)
+    s, u = to_dtype(STATES[1], jnp.float32), to_dtype(zero_controls(), jnp.float32)
+    first = rollout(p, env, s, _Counter(), u, 0.03)
+    assert first.final_ctrl_state["n"].dtype == jnp.float32
+    again = rollout(p, env, first.final_state, _Counter(), u, 0.02, ctrl_state0=first.final_ctrl_state)
+    assert float(again.final_ctrl_state["n"]) == 5.0
+
+
 @pytest.mark.parametrize("method", ["soa", "map"])
 def test_given_controller_states_must_match_the_controllers_own(method):
     """A ctrl_state0 of another structure, shape or dtype than controller.init's is a ValueError

@@ -24,8 +24,9 @@ def sweep():
 
 
 def test_trim_exists_above_the_stall_and_not_far_below_it(sweep):
-    """Every speed from 18 m/s up trims: at 20 m/s the start seeded by 22 m/s's trim ends in a
-    local minimum of the residual, and only the restarts (trim.RESTART_AOA_DEG) find the trim."""
+    """18 m/s and 20 m/s and up trim (19-19.5 m/s do not, docs/flight.md): at 20 m/s the start
+    seeded by 22 m/s's trim ends in a local minimum of the residual, and only the restarts
+    (trim.RESTART_AOA_DEG) find the trim."""
     slow, *fast = sweep
     assert not slow["trimmable"]
     assert all(r["trimmable"] for r in fast)

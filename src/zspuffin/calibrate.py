@@ -29,6 +29,7 @@ from .params import (
 )
 
 MAX_PARAMETERS = 3
+CONTROL_STEP_S = 0.01  # s, the scenarios' controller period: the shortest duration a target can run
 
 
 class CalibrationFileError(VehicleFileError):
@@ -80,7 +81,7 @@ def _targets_from_dict(raw, file):
         entry = sec.table.get("measured")
         unit = entry.get("unit", "-") if isinstance(entry, dict) else "-"
         value = float(sec.param("measured", unit, minimum=0.0, exclusive_min=True))
-        duration = float(sec.param("duration", "s", minimum=0.0, exclusive_min=True)) if "duration" in sec.table else None
+        duration = float(sec.param("duration", "s", minimum=CONTROL_STEP_S)) if "duration" in sec.table else None
         sec.done()
         targets.append(Target(name, scenario, metric, value, unit, duration))
     for name, sec in top.sub("parameters").subsections():
@@ -98,16 +99,27 @@ def _targets_from_dict(raw, file):
     return targets, params
 
 
-def model_values(targets, params, x, vehicle=None, file: str = "<targets>") -> np.ndarray:
-    """The targets' metrics from the model with the parameters at x (NaN where a run failed).
-    A metric the scenario does not have is a CalibrationFileError naming the target."""
+def model_values(targets, params, x, vehicle=None, file: str = "<targets>", failures: dict | None = None) -> np.ndarray:
+    """The targets' metrics from the model with the parameters at x (NaN where a run failed; why,
+    in ``failures`` by target name). A metric the scenario does not have is a CalibrationFileError
+    naming the target."""
     from .runner import run_scenario
 
+    from .runner import ConfigError
+
     sets = [f"{p.path}={float(v)!r}" for p, v in zip(params, x)]
+    failures = {} if failures is None else failures
     out = []
     for t in targets:
-        r = run_scenario(t.scenario, duration=t.duration, vehicle=vehicle, overrides=sets)
+        try:
+            r = run_scenario(t.scenario, duration=t.duration, vehicle=vehicle, overrides=sets)
+        except ConfigError as e:  # e.g. no trim for the scenario at these values: a failed run
+            failures[t.name] = str(e)
+            out.append(np.nan)
+            continue
         ok = r.status == 0 and r.error is None
+        if not ok:
+            failures[t.name] = r.error or f"run failed at t = {r.fail_time} s (status {r.status})"
         if ok and t.metric not in r.metrics:
             raise CalibrationFileError(file, f"targets.{t.name}.metric", f"scenario {t.scenario!r} has no metric "
                                        f"{t.metric!r}; it has {', '.join(sorted(r.metrics))}")
@@ -150,18 +162,21 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
     x0 = start_values(params, vehicle, file)
     x0 = np.clip(np.asarray(x0 if start is None else start, float), [p.lower for p in params], [p.upper for p in params])
     measured = np.array([t.value for t in targets])
+    failures: dict[str, str] = {}
 
     def residual(x):
-        r = (model_values(targets, params, x, vehicle, file) - measured) / measured
+        r = (model_values(targets, params, x, vehicle, file, failures) - measured) / measured
         return np.where(np.isfinite(r), r, 10.0)  # a failed run counts as a large miss
 
     sol = least_squares(residual, x0, bounds=([p.lower for p in params], [p.upper for p in params]),
                         diff_step=0.05, max_nfev=max_evals, xtol=1e-4, ftol=1e-6)
-    final = model_values(targets, params, sol.x, vehicle, file)
+    failures = {}
+    final = model_values(targets, params, sol.x, vehicle, file, failures)
     failed = [t.name for t, m in zip(targets, final) if not np.isfinite(m)]
     if failed:
+        why = "; ".join(f"{k}: {failures.get(k, 'no value')}" for k in failed)
         raise CalibrationError(f"the runs of target(s) {', '.join(failed)} fail at the fitted parameters "
-                               f"{dict(zip((p.name for p in params), map(float, sol.x)))}: nothing was written")
+                               f"{dict(zip((p.name for p in params), map(float, sol.x)))} ({why}): nothing was written")
     report = {
         "parameters": {p.name: {"path": p.path, "start": float(s), "fitted": float(v), "bounds": [p.lower, p.upper]}
                        for p, s, v in zip(params, x0, sol.x)},
@@ -222,13 +237,15 @@ def _replace_value(lines, section, key, value, note):
         raise ValueError(f"no section [{section}] written as such in the vehicle file")
     pattern = re.compile(rf"^{re.escape(key)}\s*=\s*\{{.*\}}\s*(#.*)?$")
     for i in range(start + 1, end):
-        if pattern.match(lines[i]):
+        match = pattern.match(lines[i])
+        if match:
+            comment = f"  {match.group(1)}" if match.group(1) else ""  # (a trailing comment stays)
             unit = re.search(r'unit\s*=\s*"([^"]*)"', lines[i]).group(1)
             old = re.search(r'note\s*=\s*"([^"]*)"', lines[i])
             meaning = old.group(1).split("; fitted by zspuffin calibrate")[0] if old else ""
             note = f"{meaning}; {note}" if meaning else note  # what the parameter means stays
             lines = list(lines)
-            lines[i] = f'{key} = {{value = {value!r}, unit = "{unit}", source = "calibrated", note = "{note}"}}'
+            lines[i] = f'{key} = {{value = {value!r}, unit = "{unit}", source = "calibrated", note = "{note}"}}{comment}'
             return lines
     raise ValueError(f"no line '{key} = {{...}}' in [{section}]")
 

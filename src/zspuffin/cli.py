@@ -88,7 +88,7 @@ def main(argv=None) -> int:
 
     from .output import write_outputs
     from .params import VehicleFileError
-    from .runner import ConfigError, run_scenario
+    from .runner import ConfigError, run_scenario, status_message
 
     if args.command == "rotors":
         return _rotors(args)
@@ -102,10 +102,11 @@ def main(argv=None) -> int:
         return _reproduce(args)
 
     out = Path(args.out)
-    problem = writable_folder(out)  # before the run, so that no simulation is thrown away
-    if problem:
-        print(f"zspuffin: error: --out {out}: {problem}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    for option, problem in (("--out", writable_folder(out)),  # before the run, so that no simulation is lost
+                            ("--json", writable_file(Path(args.json)) if args.json else None)):
+        if problem:
+            print(f"zspuffin: error: {option} {args.out if option == '--out' else args.json}: {problem}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     try:
         res = run_scenario(args.scenario, duration=args.duration, vehicle=args.vehicle,
                            overrides=args.overrides, progress=not args.quiet)
@@ -115,7 +116,8 @@ def main(argv=None) -> int:
     try:
         summ = write_outputs(res, out, Path(args.json) if args.json else None, plots=not args.no_plots)
     except OSError as e:
-        print(f"zspuffin: error: cannot write the outputs ({e.filename or out}): {e.strerror or e}", file=sys.stderr)
+        run = "" if res.status == 0 else f" (and the run failed: {status_message(res.status)} at t = {res.fail_time:.3f} s)"
+        print(f"zspuffin: error: cannot write the outputs ({e.filename or out}): {e.strerror or e}{run}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.quiet:
         fs = summ["final_state"]
@@ -124,6 +126,8 @@ def main(argv=None) -> int:
         for k, v in summ["metrics"].items():
             print(f"  {k}: {v}")
         print(f"  outputs in {out}/")
+    if res.error is not None and res.status != 0:
+        print(f"zspuffin: error: {res.error}", file=sys.stderr)
     if res.status != 0:
         print(f"zspuffin: run failed: {summ['status']} at t = {res.fail_time:.3f} s; "
               f"the trajectory up to the last healthy state is in {out}/trajectory.csv", file=sys.stderr)
@@ -138,22 +142,28 @@ def writable_folder(path: Path) -> str | None:
     """Why ``path`` cannot be (made) a folder to write in, or None."""
     import os
 
-    if path.exists() and not path.is_dir():
-        return "exists and is not a folder"
-    top = path
-    while not top.exists():
-        top = top.parent
-    if not top.is_dir():
-        return f"{top} is not a folder"
-    if not os.access(top, os.W_OK | os.X_OK):
-        return f"{top} is not writable"
+    try:
+        if path.exists() and not path.is_dir():
+            return "exists and is not a folder"
+        top = path.absolute()
+        while not top.exists():
+            top = top.parent
+        if not top.is_dir():
+            return f"{top} is not a folder"
+        if not os.access(top, os.W_OK | os.X_OK):
+            return f"{top} is not writable"
+    except OSError as e:  # (a folder on the way that may not be looked into)
+        return f"cannot be checked: {e.strerror or e}"
     return None
 
 
 def writable_file(path: Path) -> str | None:
     """Why a file cannot be written at ``path``, or None (its folder may still have to be made)."""
-    if path.is_dir():
-        return "is a folder"
+    try:
+        if path.is_dir():
+            return "is a folder"
+    except OSError as e:
+        return f"cannot be checked: {e.strerror or e}"
     return writable_folder(path.parent)
 
 
@@ -277,9 +287,11 @@ def _calibrate(args) -> int:
     except (VehicleFileError, OSError) as e:
         print(f"zspuffin: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from .runner import ConfigError
+
     try:
         report = calibrate(args.targets, args.vehicle, out, args.max_evals)
-    except (VehicleFileError, CalibrationError) as e:
+    except (VehicleFileError, CalibrationError, ConfigError) as e:
         print(f"zspuffin: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT if isinstance(e, VehicleFileError) else EXIT_RUN_FAILED
     except OSError as e:
@@ -293,6 +305,7 @@ def _calibrate(args) -> int:
     print(f"  {report['evaluations']} evaluations; {report['message']}; wrote {out}")
     if args.json:
         try:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
         except OSError as e:
             print(f"zspuffin: error: cannot write {args.json}: {e.strerror or e} (the calibrated vehicle is in {out})",

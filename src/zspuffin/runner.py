@@ -28,6 +28,7 @@ class ConfigError(ValueError):
 
 
 MAX_SUBSTEPS = 100_000  # physics steps per control step (sim.ctrl_dt / sim.sim_dt)
+MAX_CONTROL_STEPS = 10_000_000  # control steps in one run (the trajectory keeps every one)
 
 
 def _inside_bounds(state, env: Environment) -> bool:
@@ -59,8 +60,8 @@ def _check(path: str, kind, value):
             raise bad("expected an integer")
         if kind == "count" and not 1 <= value <= 10_000:
             raise bad("must be between 1 and 10000")
-        if kind == "seed" and not 0 <= value < 2**32:
-            raise bad("must be between 0 and 2**32 - 1")
+        if kind == "seed" and not -(2**31) <= value < 2**32:
+            raise bad("must be between -2**31 and 2**32 - 1")
         return value
     if kind in ("vec3", "vec2"):
         n = int(kind[-1])
@@ -155,10 +156,11 @@ def _init(controller, inputs, state):
 
 def _chunks(n_ctrl: int, ctrl_dt: float, target_s: float = 2.0):
     """Split n_ctrl control steps into equal chunks (so that one compilation serves all)."""
-    want = max(1, round(n_ctrl * ctrl_dt / target_s))
-    for k in sorted(range(1, n_ctrl + 1), key=lambda k: abs(k - want)):
-        if n_ctrl % k == 0:
-            return k, n_ctrl // k
+    want = min(max(1, round(n_ctrl * ctrl_dt / target_s)), n_ctrl)
+    for d in range(n_ctrl):  # the divisor of n_ctrl nearest to want (the smaller one on a tie)
+        for k in (want - d, want + d):
+            if 1 <= k <= n_ctrl and n_ctrl % k == 0:
+                return k, n_ctrl // k
     return 1, n_ctrl
 
 
@@ -190,6 +192,8 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         check_controller_rate(sc.controller, ctrl_dt)  # (the sensed wrapper checks the same)
     except (ValueError, OverflowError) as e:
         raise ConfigError(str(e)) from None
+    if n_ctrl > MAX_CONTROL_STEPS:
+        raise ConfigError(f"--duration {duration:g}: {n_ctrl} control steps, at most {MAX_CONTROL_STEPS} in one run")
     if n_ctrl < 1:
         raise ConfigError(f"--duration {duration:g}: shorter than one control step (sim.ctrl_dt = {ctrl_dt:g} s)")
     if sub > MAX_SUBSTEPS:
@@ -211,6 +215,8 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         raise
     except ValueError as e:
         raise ConfigError(f"scenario {name!r} cannot be set up for this vehicle: {e}") from None
+    if not all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree.leaves(state)):
+        raise ConfigError(f"scenario {name!r} starts from a non-finite state")
     if not _inside_bounds(state, env):
         raise ConfigError(f"scenario {name!r} starts outside env.bounds_xy / env.bounds_z (its initial position "
                           f"{[round(float(x), 3) for x in state.position_e]} m)")

@@ -227,6 +227,11 @@ def check_controller_rate(controller, ctrl_dt: float):
         check(ctrl_dt)
 
 
+def _weakly_typed(x) -> bool:
+    """A JAX array (or tracer) whose dtype gives way to the other operand's, as a Python number's."""
+    return bool(getattr(x, "weak_type", False) or getattr(getattr(x, "aval", None), "weak_type", False))
+
+
 def check_ctrl_state(controller, given, expected, batch: int | None = None):
     """Raise ValueError, naming the first difference, unless ``given`` (a ``ctrl_state0``) has the
     tree structure, shapes and dtypes of ``expected`` (the controller's own ``init``; with
@@ -239,7 +244,8 @@ def check_ctrl_state(controller, given, expected, batch: int | None = None):
     for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(given), jax.tree.leaves(expected)):
         want = ((batch,) if batch is not None else ()) + tuple(jnp.shape(b))
         got, dt_got, dt_want = tuple(jnp.shape(a)), jnp.result_type(a), jnp.result_type(b)
-        typed = hasattr(b, "dtype")  # (a plain number from init takes the given leaf's dtype)
+        # (a plain number or a weakly typed array from init takes the given leaf's dtype, as scan's carry)
+        typed = hasattr(b, "dtype") and not _weakly_typed(b) and not _weakly_typed(a)
         if got != want or (typed and dt_got != dt_want):
             raise ValueError(f"ctrl_state0{jax.tree_util.keystr(path)} has shape {got} and dtype {dt_got}; "
                              f"{name} gives shape {want} and dtype {dt_want}"

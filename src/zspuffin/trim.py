@@ -107,7 +107,7 @@ def make_residual(p: VehicleParams, env: Environment):
 # incidences (deg) the solver starts from when the first start does not trim: the section's lift
 # curve is strongly nonlinear (docs/model.md), and a start on the wrong side of a kink ends in a
 # local minimum of the residual at speeds that do trim
-RESTART_AOA_DEG = (12.0, 8.0, 16.0, 4.0)
+RESTART_AOA_DEG = (12.0, 16.0)
 
 
 def trim_level(p: VehicleParams, speed: float, env: Environment | None = None, guess=None, residual=None) -> dict:
