@@ -56,6 +56,7 @@ def test_run_writes_trajectory_summary_and_plots(tmp_path, capsys):
     (["run", "cpg-transitions", "--set", "sim.ctrl_dt=0.02"], "ctrl_dt must be 0.01 s"),
     (["run", "drop", "--duration", "1e-12"], "shorter than one control step"),
     (["run", "drop", "--duration", "1e300"], "at most 10000000 in one run"),
+    (["run", "blueprint", "--set", "aero.cd0=50"], "scenario 'blueprint' cannot be set up for this vehicle: no level-flight trim"),
     (["run", "drop", "--set", "sim.sim_dt=1e-300"], "physics steps per control step, at most 100000"),
     (["run", "drop", "--set", "env.waves.kind=jonswap", "--set", "env.waves.seed=99999999999999999999"],
      "must be between -2**31 and 2**32 - 1"),
