@@ -20,13 +20,14 @@ P = load_vehicle()
 
 @pytest.fixture(scope="module")
 def sweep():
-    return trim_sweep(P, [10.0, 18.0, 20.0, 22.0, 24.0, 26.0])
+    return trim_sweep(P, [10.0, 18.0, 19.0, 20.0, 22.0, 24.0, 26.0])
 
 
 def test_trim_exists_above_the_stall_and_not_far_below_it(sweep):
-    """18 m/s and 20 m/s and up trim (19-19.5 m/s do not, docs/flight.md): at 20 m/s the start
-    seeded by 22 m/s's trim ends in a local minimum of the residual, and only the restarts
-    (trim.RESTART_AOA_DEG) find the trim."""
+    """Every speed from 18 m/s up trims: at 20 m/s the start seeded by 22 m/s's trim ends in a
+    local minimum of the residual, and only the restarts (trim.RESTART_AOA_DEG) find the trim;
+    at 19 m/s the Wagner states settle only with Newton steps beyond the first six
+    (trim.SETTLE_MAX_EXTRA)."""
     slow, *fast = sweep
     assert not slow["trimmable"]
     assert all(r["trimmable"] for r in fast)
@@ -36,7 +37,7 @@ def test_trim_exists_above_the_stall_and_not_far_below_it(sweep):
 
 
 def test_a_trimmed_vehicle_flies_on_level_by_itself(sweep):
-    row = sweep[4]  # 24 m/s
+    row = sweep[5]  # 24 m/s
     env = make_environment()
     s, u = _trim_state(P, 24.0, jnp.asarray(row["x"]))
     s = replace(s, wagner=_fixed_point(P, env, s, hold_controls(P, u), 6))

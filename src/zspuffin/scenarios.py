@@ -340,7 +340,7 @@ def water_entry_metrics(p, env, time, states: State, controls, final) -> dict:
 # starts at lift-off, the CG BLUEPRINT_PLATFORM_M above the water, nose up, rotors at hover speed.
 BLUEPRINT_PLATFORM_M = 1.4  # m, CG height at lift-off (platform top about 1 m above the water)
 BLUEPRINT_ALTITUDE_M = 10.0  # m, altitude of the aerial leg
-BLUEPRINT_SPEED_MPS = 24.0  # m/s, airspeed of the aerial leg (trimmable from 20 m/s up, docs/flight.md)
+BLUEPRINT_SPEED_MPS = 24.0  # m/s, airspeed of the aerial leg (trimmable from 18 m/s, docs/flight.md)
 BLUEPRINT_PLAN = (  # (mode, planned time s[, hover set-point m or None[, climb m]])
     ("hover", 4.0, (0.0, 0.0, BLUEPRINT_ALTITUDE_M)),  # (a) take off and climb
     ("transition", 0.0),

@@ -46,24 +46,38 @@ def _fixed_point(p, env, s, held, iterations):
     return _settled(p, env, s, held, iterations)[0].wagner
 
 
+# Newton steps on the Wagner fixed point beyond the ones asked for, while its rates are not yet
+# below SETTLE_TOLERANCE (1 + speed) m/s^2: the section's polar is piecewise linear in the angle
+# (a 1-degree table), and near a kink Newton's method needs a few more steps (at 19 m/s, 8)
+SETTLE_MAX_EXTRA = 14
+SETTLE_TOLERANCE = 1e-10
+
+
 def _settled(p, env, s, held, iterations):
-    """(the state with its Wagner states settled by ``iterations`` Newton steps, the derivative
-    there), with one copy of the derivative: each step takes the rates from the Jacobian's own
-    primal evaluation, and one step more gives the derivative at the last iterate (about half
-    the compilation time of separate evaluations)."""
+    """(the state with its Wagner states settled by at least ``iterations`` Newton steps, the
+    derivative there), with one copy of the derivative: each step takes the rates from the
+    Jacobian's own primal evaluation, and one step more gives the derivative at the last
+    iterate (about half the compilation time of separate evaluations). Up to SETTLE_MAX_EXTRA
+    more steps while the rates are not settled."""
     shape = s.wagner.shape
+    tol = SETTLE_TOLERANCE * (1.0 + jnp.sqrt(jnp.sum(s.velocity_b * s.velocity_b)))
 
     def rates(zf):
         d = derivative_held(p, env, replace(s, wagner=zf.reshape(shape)), held, 0.0)
         return d.wagner.reshape(-1), d
 
-    def body(_, carry):
-        zf, _, _ = carry
+    def body(carry):
+        i, zf, _, _ = carry
         J, d = jax.jacfwd(rates, has_aux=True)(zf)
-        return zf - jnp.linalg.solve(J, d.wagner.reshape(-1)), zf, d
+        return i + 1, zf - jnp.linalg.solve(J, d.wagner.reshape(-1)), zf, d
+
+    def more(carry):
+        i, _, _, d = carry
+        unsettled = jnp.max(jnp.abs(d.wagner)) > tol
+        return (i < iterations + 1) | ((i < iterations + 1 + SETTLE_MAX_EXTRA) & unsettled)
 
     z0 = jnp.zeros_like(s.wagner).reshape(-1)
-    _, z, d = jax.lax.fori_loop(0, iterations + 1, body, (z0, z0, jax.tree.map(jnp.zeros_like, s)))
+    _, _, z, d = jax.lax.while_loop(more, body, (0, z0, z0, jax.tree.map(jnp.zeros_like, s)))
     return replace(s, wagner=z.reshape(shape)), d
 
 
