@@ -103,9 +103,7 @@ def model_values(targets, params, x, vehicle=None, file: str = "<targets>", fail
     """The targets' metrics from the model with the parameters at x (NaN where a run failed; why,
     in ``failures`` by target name). A metric the scenario does not have is a CalibrationFileError
     naming the target."""
-    from .runner import run_scenario
-
-    from .runner import ConfigError
+    from .runner import ConfigError, run_scenario
 
     sets = [f"{p.path}={float(v)!r}" for p, v in zip(params, x)]
     failures = {} if failures is None else failures
@@ -170,7 +168,7 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
 
     sol = least_squares(residual, x0, bounds=([p.lower for p in params], [p.upper for p in params]),
                         diff_step=0.05, max_nfev=max_evals, xtol=1e-4, ftol=1e-6)
-    failures = {}
+    failures.clear()
     final = model_values(targets, params, sol.x, vehicle, file, failures)
     failed = [t.name for t, m in zip(targets, final) if not np.isfinite(m)]
     if failed:

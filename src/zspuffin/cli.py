@@ -269,6 +269,7 @@ def _calibrate(args) -> int:
 
     from .calibrate import CalibrationError, calibrate, default_targets_path, load_targets, start_values
     from .params import VehicleFileError, load_vehicle
+    from .runner import ConfigError
 
     if args.max_evals < 1:
         print(f"zspuffin: error: --max-evals {args.max_evals}: must be at least 1", file=sys.stderr)
@@ -287,8 +288,6 @@ def _calibrate(args) -> int:
     except (VehicleFileError, OSError) as e:
         print(f"zspuffin: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    from .runner import ConfigError
-
     try:
         report = calibrate(args.targets, args.vehicle, out, args.max_evals)
     except (VehicleFileError, CalibrationError, ConfigError) as e:

@@ -13,8 +13,8 @@ import numpy as np
 
 from .control.gaits import CPGController, cpg_inputs, continuity_metrics, load_cpg_config
 from .control.cpg import cpg_output
-from .control.flight import (WaterExitController, check_two_rotors, exit_inputs, load_flight_config, make_allocation, throttle_for,
-                             transition_inputs)
+from .control.flight import (WaterExitController, check_two_rotors, exit_inputs, load_flight_config, make_allocation,
+                             throttle_for, transition_inputs)
 from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_inputs
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
 from .dynamics import immersion, hold_controls, wing_geometry
