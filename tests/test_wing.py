@@ -306,3 +306,57 @@ def test_derivative_has_finite_gradients_at_rest():
         f = lambda v: derivative(p, make_environment(), make_state((0.0, 0.0, z), velocity_b=v), u, 0.0).omega_b
         J = jax.jacfwd(f)(jnp.zeros(3))
         assert np.all(np.isfinite(np.asarray(J)))
+
+
+def _strips(ys, chord=0.1, x=0.0):
+    """A strips dict (params' layout) of edges ys[k]..ys[k+1] along y at x, normals up."""
+    ys = np.asarray(ys, float)
+    n = len(ys) - 1
+    mid = 0.5 * (ys[:-1] + ys[1:])
+    return {"chord": np.full(n, chord), "span": np.abs(np.diff(ys)),
+            "center0_b": np.stack([np.full(n, x), mid, np.zeros(n)], -1),
+            "chord_axis0_b": np.tile([1.0, 0.0, 0.0], (n, 1)), "pitch_axis_b": np.tile([0.0, -1.0, 0.0], (n, 1)),
+            "normal_axis0_b": np.tile([0.0, 0.0, 1.0], (n, 1))}
+
+
+def _join(*parts):
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def test_carry_through_joins_the_wing_roots_across_the_fuselage():
+    """'lifting-line-carry-through': the two roots at the fuselage's sides (y = +-0.05) continue
+    their bound vortices to y = 0, so a symmetric root load induces what one horseshoe spanning
+    both root strips does (Biot-Savart superposition, the legs at y = 0 cancel); nothing else
+    changes, and a wing that crosses the plane of symmetry has no root to join."""
+    from zspuffin.params import free_root_edges, lifting_line_matrix
+
+    left, right = _strips([-0.3, -0.2, -0.1, -0.05]), _strips([0.05, 0.1, 0.2, 0.3])
+    tail = _strips([-0.1, -0.03, 0.03, 0.1], chord=0.06, x=-0.3)
+    s = _join(left, right, tail)
+    root_a, root_b = free_root_edges(s)
+    assert np.flatnonzero(root_a | root_b).tolist() == [2, 3]  # the strips at -0.1..-0.05 and 0.05..0.1
+    K, Kc = lifting_line_matrix(s, 0.005), lifting_line_matrix(s, 0.005, carry_through=True)
+    np.testing.assert_allclose(np.delete(Kc, [2, 3], 1), np.delete(K, [2, 3], 1), rtol=0, atol=0)
+    span = _strips([-0.1, 0.1])  # one horseshoe over both root strips and the fuselage
+    ref = lifting_line_matrix(_join(s, span), 0.005)[:-1, -1]
+    np.testing.assert_allclose(Kc[:, 2] + Kc[:, 3], ref, rtol=1e-12, atol=1e-12)
+    assert np.abs(K[:, 2] + K[:, 3] - ref).max() > 1.0  # separate roots shed their whole circulation
+    whole = _join(_strips([-0.3, -0.1, 0.1, 0.3]), tail)
+    assert not np.any(np.concatenate(free_root_edges(whole)))
+    np.testing.assert_array_equal(lifting_line_matrix(whole, 0.005, carry_through=True),
+                                  lifting_line_matrix(whole, 0.005))
+
+
+def test_carried_through_wing_sends_downwash_onto_every_tail_strip():
+    """The shipped vehicle: with separate roots the inner wings' root vortices (y = +-0.045 m)
+    put upwash on the tail's middle strips for an even load on the wings; carried through, the
+    whole tail sees downwash."""
+    from zspuffin.params import load_vehicle
+
+    p = load_vehicle()
+    pc = load_vehicle(overrides={"wing_aero.downwash": "lifting-line-carry-through"})
+    tail = np.asarray(p.wings.part) == 2  # W3 (index 2 of the wing angles)
+    for q, upwash_in_the_middle in ((p, True), (pc, False)):
+        K = np.asarray(q.wings.induced)
+        even = K[np.ix_(tail, ~tail)].sum(1)  # unit circulation on every wing strip
+        assert np.all(even < 0) != upwash_in_the_middle

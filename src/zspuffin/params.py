@@ -266,9 +266,9 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     battery = _battery(top.sub("battery")) if "battery" in raw else dict(voltage=0.0, resistance=0.0)
     servos, servo_model = _servos(top.sub("servos")) if "servos" in raw else _servos(None)
     wing_aero, wing_model, downwash, core = _wing_aero(top.sub("wing_aero")) if "wing_aero" in raw else _wing_aero(None)
-    if downwash == "lifting-line" and len(wings["chord"]):
+    if downwash.startswith("lifting-line") and len(wings["chord"]):
         with np.errstate(all="ignore"):
-            wings["induced"] = lifting_line_matrix(wings, core)
+            wings["induced"] = lifting_line_matrix(wings, core, carry_through=downwash == "lifting-line-carry-through")
         if not np.all(np.isfinite(wings["induced"])):
             top.fail("wing_aero.vortex_core", f"{core:g} m makes the lifting line's influence matrix non-finite "
                      "(too small a vortex core)")
@@ -508,7 +508,24 @@ def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
     return arrays, hinges
 
 
-def lifting_line_matrix(strips: dict, core: float, wake_length: float = 100.0) -> np.ndarray:
+def free_root_edges(strips: dict, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Per strip, whether its edge a (quarter chord - span/2 along the pitch axis) or b is a
+    wing root at the fuselage's side: an edge at a spanwise station (y, z) no other strip's edge
+    shares (so not a joint with the next wing, whatever the chords), nearer the plane of
+    symmetry than the strip's other edge and off it (a wing that crosses the plane has no root
+    there)."""
+    c = strips["chord"]
+    qc = strips["center0_b"] + 0.25 * c[:, None] * strips["chord_axis0_b"]
+    half = 0.5 * strips["span"][:, None] * strips["pitch_axis_b"]
+    a, b = qc - half, qc + half
+    ends = np.concatenate([a, b])[:, 1:]
+    shared = lambda e: np.sum(np.all(np.abs(ends[:, None, :] - e[None, :, 1:]) < tol, -1), 0) > 1
+    inner_a = (np.abs(a[:, 1]) < np.abs(b[:, 1])) & (np.abs(a[:, 1]) > tol)
+    inner_b = (np.abs(b[:, 1]) < np.abs(a[:, 1])) & (np.abs(b[:, 1]) > tol)
+    return inner_a & ~shared(a), inner_b & ~shared(b)
+
+
+def lifting_line_matrix(strips: dict, core: float, wake_length: float = 100.0, carry_through: bool = False) -> np.ndarray:
     """Velocity along each strip's normal induced by unit circulation on every strip (1/m).
 
     Each strip carries a horseshoe vortex (Prandtl's lifting line, discretised): a bound segment
@@ -517,12 +534,22 @@ def lifting_line_matrix(strips: dict, core: float, wake_length: float = 100.0) -
     edges. Evaluated at the quarter-chord points of all strips, zero wing angles: on a straight
     wing the bound segments of the same line add nothing, and a strip behind (the tail) also
     feels the main wing's bound vortex. Biot-Savart with a cut-off core of radius ``core``.
+
+    ``carry_through`` (downwash model "lifting-line-carry-through"): the fuselage carries the
+    lift across, so a strip whose edge is a wing root at the fuselage's side (``free_root_edges``)
+    continues its bound vortex from that edge to the plane of symmetry (y = 0) and sheds its
+    trailing leg there, not at the fuselage's side; with a symmetric load the two roots' legs
+    cancel. Without it (the default) each root sheds its whole circulation at the fuselage side.
     """
     c = strips["chord"]
     qc = strips["center0_b"] + 0.25 * c[:, None] * strips["chord_axis0_b"]
     pa = strips["pitch_axis_b"]
     half = 0.5 * strips["span"][:, None] * pa
     a, b = qc - half, qc + half
+    if carry_through:
+        root_a, root_b = free_root_edges(strips)
+        a = np.where(root_a[:, None], a * np.array([1.0, 0.0, 1.0]), a)  # the edge moved to y = 0
+        b = np.where(root_b[:, None], b * np.array([1.0, 0.0, 1.0]), b)
     far = wake_length * max(float(np.max(np.abs(qc[:, 1]))), float(np.max(c)))
     a_far = a - far * strips["chord_axis0_b"]
     b_far = b - far * strips["chord_axis0_b"]
@@ -573,7 +600,7 @@ def _servos(sec: _Section | None):
     return {k: np.array([r[k] for r in rows]) for k in SERVO_FIELDS}, model
 
 
-DOWNWASH_MODELS = ("lifting-line", "none")
+DOWNWASH_MODELS = ("lifting-line", "lifting-line-carry-through", "none")
 JONES_WAGNER = ((0.165, 0.335), (0.0455, 0.3))  # R. T. Jones (1938): A_j, b_j
 
 
