@@ -24,16 +24,22 @@ def sweep():
 
 
 def test_trim_exists_above_the_stall_and_not_far_below_it(sweep):
-    """Every speed from 18 m/s up trims: at 20 m/s the start seeded by 22 m/s's trim ends in a
-    local minimum of the residual, and only the restarts (trim.RESTART_AOA_DEG) find the trim;
-    at 19 m/s the Wagner states settle only with Newton steps beyond the first six
-    (trim.SETTLE_MAX_EXTRA)."""
+    """Every speed from 18 m/s up trims (docs/flight.md)."""
     slow, *fast = sweep
     assert not slow["trimmable"]
     assert all(r["trimmable"] for r in fast)
     aoa = [r["aoa_deg"] for r in fast]
     assert all(a > b for a, b in zip(aoa, aoa[1:])) and aoa[-1] > 0  # faster: less incidence for the same lift
     assert all(0 < r["throttle"] < 1 for r in fast)
+
+
+def test_restarts_and_more_newton_steps_find_the_trims_a_first_start_misses():
+    """With the fuselage carrying no lift ("lifting-line"): at 20 m/s the start seeded by 22 m/s's
+    trim ends in a local minimum of the residual, and only the restarts (trim.RESTART_AOA_DEG)
+    find the trim; at 19 m/s the Wagner states settle only with Newton steps beyond the first
+    six (trim.SETTLE_MAX_EXTRA)."""
+    rows = trim_sweep(load_vehicle(overrides={"wing_aero.downwash": "lifting-line"}), [22.0, 20.0, 19.0])
+    assert all(r["trimmable"] for r in rows)
 
 
 def test_a_trimmed_vehicle_flies_on_level_by_itself(sweep):
