@@ -90,9 +90,11 @@ def test_blueprint_mission_flies_every_mode_in_order_and_ends_hovering():
 
 
 def test_a_head_wind_does_not_hold_the_pitch_over_short_of_level_flight():
-    # the pitch-over hands over at 80 % of the trim speed over ground; a 2 m/s head wind kept the
-    # vehicle below that for good, so level flight takes over level_wait s after the ramp anyway
-    r = run_scenario("blueprint", duration=16.0, overrides=["env.wind_e=[-2.0, 0.0, 0.0]"])
+    # the pitch-over hands over at 80 % of the trim speed over ground; a 4 m/s head wind keeps the
+    # vehicle below that for good (2 m/s did with the lifting line of separate roots; with the
+    # fuselage carrying the lift, 2 m/s reaches it at 8.8 s and 3 m/s does not), so level flight
+    # takes over level_wait s after the ramp anyway
+    r = run_scenario("blueprint", duration=16.0, overrides=["env.wind_e=[-4.0, 0.0, 0.0]"])
     assert r.status == 0
     assert r.metrics["t_level_flight_s"] == pytest.approx(4.0 + 4.0 + 2.0, abs=0.02)  # start, ramp, wait
     level = np.asarray(r.ctrl_states.mode) == MODES.index("level-flight")

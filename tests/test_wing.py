@@ -348,13 +348,14 @@ def test_carry_through_joins_the_wing_roots_across_the_fuselage():
 
 
 def test_carried_through_wing_sends_downwash_onto_every_tail_strip():
-    """The shipped vehicle: with separate roots the inner wings' root vortices (y = +-0.045 m)
-    put upwash on the tail's middle strips for an even load on the wings; carried through, the
-    whole tail sees downwash."""
+    """The shipped vehicle's layout: with separate roots ("lifting-line") the inner wings' root
+    vortices (y = +-0.045 m) put upwash on the tail's middle strips for an even load on the
+    wings; carried through (the shipped "lifting-line-carry-through"), the whole tail sees
+    downwash."""
     from zspuffin.params import load_vehicle
 
-    p = load_vehicle()
-    pc = load_vehicle(overrides={"wing_aero.downwash": "lifting-line-carry-through"})
+    p = load_vehicle(overrides={"wing_aero.downwash": "lifting-line"})
+    pc = load_vehicle()
     tail = np.asarray(p.wings.part) == 2  # W3 (index 2 of the wing angles)
     for q, upwash_in_the_middle in ((p, True), (pc, False)):
         K = np.asarray(q.wings.induced)
