@@ -4,7 +4,7 @@ import pytest
 
 from zspuffin.calibrate import calibrate, load_targets, model_values
 from zspuffin.cli import main
-from zspuffin.params import VehicleFileError, load_vehicle, read_vehicle_toml
+from zspuffin.params import VehicleFileError, default_vehicle_path, load_vehicle, read_vehicle_toml
 
 TARGETS = """
 [meta]
@@ -38,6 +38,10 @@ def test_calibration_recovers_a_known_drag_factor_and_records_it(tmp_path):
     # the written file loads, carries the fitted value as calibrated, and says what it was fitted to
     text = out.read_text()
     assert 'source = "calibrated"' in text and "record_fitted_to" in text
+    # a refit of the shipped (calibrated) factor keeps the estimate the first fit started from
+    line = next(ln for ln in text.splitlines() if ln.startswith("hull_drag_factor ="))
+    shipped_line = next(ln for ln in default_vehicle_path().read_text().splitlines() if ln.startswith("hull_drag_factor ="))
+    assert "the estimate was 1.0, refitted from" in line and "the estimate was 1.0" in shipped_line
     p = load_vehicle(out)
     ref = load_vehicle()
     shipped = read_vehicle_toml()["calibration"]["hull_drag_factor"]["value"]  # the reference's own factor

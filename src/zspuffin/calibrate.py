@@ -199,8 +199,8 @@ def write_calibrated(vehicle, out, report: dict):
     fitted_to = "; ".join(f"{k} ({t['scenario']} {t['metric']} = {t['measured']})" for k, t in report["targets"].items())
     for p in report["parameters"].values():
         section, key = p["path"].rsplit(".", 1)
-        lines = _replace_value(lines, section, key, p["fitted"],
-                               f"fitted by zspuffin calibrate on {date} to {fitted_to}; the estimate was {p['start']}")
+        lines = _replace_value(lines, section, key, p["fitted"], f"fitted by zspuffin calibrate on {date} to {fitted_to}",
+                               p["start"])
     record = [f'record_date = "{date}"', f'record_fitted_to = "{fitted_to}"',
               'record_parameters = "' + "; ".join(f"{p['path']} = {p['fitted']!r}" for p in report["parameters"].values()) + '"',
               'record_residuals = "' + "; ".join(f"{k}: model {t['model']:.4g}, residual {t['residual']:+.3%}"
@@ -229,7 +229,10 @@ def _section_span(lines, section):
     return start, end
 
 
-def _replace_value(lines, section, key, value, note):
+def _replace_value(lines, section, key, value, note, start_value):
+    """The line ``key = {...}`` of [section] with ``value``, source "calibrated" and ``note``; the
+    parameter's meaning (its old note before any earlier fit) stays, and so does the estimate a
+    refit (of a value already calibrated) started from."""
     start, end = _section_span(lines, section)
     if start is None:
         raise ValueError(f"no section [{section}] written as such in the vehicle file")
@@ -241,6 +244,11 @@ def _replace_value(lines, section, key, value, note):
             unit = re.search(r'unit\s*=\s*"([^"]*)"', lines[i]).group(1)
             old = re.search(r'note\s*=\s*"([^"]*)"', lines[i])
             meaning = old.group(1).split("; fitted by zspuffin calibrate")[0] if old else ""
+            if meaning.startswith("fitted by zspuffin calibrate"):
+                meaning = ""
+            estimate = re.search(r"the estimate was ([^;,\s]+)", old.group(1)) if old else None
+            note = (f"{note}; the estimate was {estimate.group(1)}, refitted from {start_value!r}" if estimate
+                    else f"{note}; the estimate was {start_value!r}")
             note = f"{meaning}; {note}" if meaning else note  # what the parameter means stays
             lines = list(lines)
             lines[i] = f'{key} = {{value = {value!r}, unit = "{unit}", source = "calibrated", note = "{note}"}}{comment}'
