@@ -508,16 +508,20 @@ def _wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
     return arrays, hinges
 
 
+def _strip_ends(strips: dict):
+    """(quarter-chord points, edges a = qc - span/2 along the pitch axis, edges b) of the strips."""
+    qc = strips["center0_b"] + 0.25 * strips["chord"][:, None] * strips["chord_axis0_b"]
+    half = 0.5 * strips["span"][:, None] * strips["pitch_axis_b"]
+    return qc, qc - half, qc + half
+
+
 def free_root_edges(strips: dict, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """Per strip, whether its edge a (quarter chord - span/2 along the pitch axis) or b is a
     wing root at the fuselage's side: an edge at a spanwise station (y, z) no other strip's edge
     shares (so not a joint with the next wing, whatever the chords), nearer the plane of
     symmetry than the strip's other edge and off it (a wing that crosses the plane has no root
     there)."""
-    c = strips["chord"]
-    qc = strips["center0_b"] + 0.25 * c[:, None] * strips["chord_axis0_b"]
-    half = 0.5 * strips["span"][:, None] * strips["pitch_axis_b"]
-    a, b = qc - half, qc + half
+    _, a, b = _strip_ends(strips)
     ends = np.concatenate([a, b])[:, 1:]
     shared = lambda e: np.sum(np.all(np.abs(ends[:, None, :] - e[None, :, 1:]) < tol, -1), 0) > 1
     inner_a = (np.abs(a[:, 1]) < np.abs(b[:, 1])) & (np.abs(a[:, 1]) > tol)
@@ -542,10 +546,7 @@ def lifting_line_matrix(strips: dict, core: float, wake_length: float = 100.0, c
     cancel. Without it (the default) each root sheds its whole circulation at the fuselage side.
     """
     c = strips["chord"]
-    qc = strips["center0_b"] + 0.25 * c[:, None] * strips["chord_axis0_b"]
-    pa = strips["pitch_axis_b"]
-    half = 0.5 * strips["span"][:, None] * pa
-    a, b = qc - half, qc + half
+    qc, a, b = _strip_ends(strips)
     if carry_through:
         root_a, root_b = free_root_edges(strips)
         a = np.where(root_a[:, None], a * np.array([1.0, 0.0, 1.0]), a)  # the edge moved to y = 0
