@@ -1,6 +1,8 @@
 import jax
 
-import zspuffin  # noqa: F401  (turns on float64 before any test builds arrays)
+import zspuffin
 
+# The project's settings (float64, the compilation cache, XLA:CPU flags), as the CLI applies them.
+zspuffin.configure()
 # No silent dtype promotion in the tests: a float32 batch must stay float32 end to end.
 jax.config.update("jax_numpy_dtype_promotion", "strict")

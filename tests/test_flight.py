@@ -8,7 +8,7 @@ import pytest
 from zspuffin.components.rotor import steady_state
 from zspuffin.control.flight import (HoverController, allocate, hover_inputs, load_flight_config, make_allocation,
                                      throttle_for)
-from zspuffin.dynamics import wing_geometry
+from zspuffin.physics.vehicle import geometry_of
 from zspuffin.environment import make_environment
 from zspuffin.frames import cross
 from zspuffin.params import load_vehicle
@@ -22,11 +22,12 @@ ALLOC = make_allocation(P, CFG)
 
 def rotor_wrench_by_geometry(thrusts, tilts):
     """[F_x, M_x, M_y, M_z] from the tilted hubs and axes of the vehicle model (cross products)."""
-    geo = wing_geometry(P, jnp.concatenate([tilts, jnp.zeros(1)]), jnp.zeros(2), jnp.zeros(3))
-    f = thrusts[:, None] * geo.rotor_axis_b
+    geo = geometry_of(P, jnp.concatenate([tilts, jnp.zeros(1)]))
+    axis_b, hub_b = jnp.stack(geo.rotor_axis, -1), jnp.stack(geo.hub, -1)
+    f = thrusts[:, None] * axis_b
     r = P.rotors
     kq = r.cp0 * r.diameter / (2 * np.pi * r.ct0)  # motor torque per thrust at steady speed
-    m = jnp.sum(cross(geo.rotor_hub_b, f), 0) - jnp.sum((r.spin * kq * thrusts)[:, None] * geo.rotor_axis_b, 0)
+    m = jnp.sum(cross(hub_b, f), 0) - jnp.sum((r.spin * kq * thrusts)[:, None] * axis_b, 0)
     return np.asarray(jnp.concatenate([jnp.sum(f, 0)[:1], m]))
 
 
@@ -81,7 +82,6 @@ def test_hover_holds_position_in_still_air_and_recovers_from_a_gust():
 def test_level_flight_holds_altitude_and_airspeed_after_a_disturbance():
     from zspuffin import trim as trim_mod
     from zspuffin.control.flight import LevelController, level_inputs
-    from zspuffin.dynamics import hold_controls
     from zspuffin.frames import euler_from_quat
     from zspuffin.types import replace
 
@@ -89,7 +89,7 @@ def test_level_flight_holds_altitude_and_airspeed_after_a_disturbance():
     inp = level_inputs(P, CFG, 24.0, altitude=51.0)
     row = trim_mod.trim_level(P, 24.0, env)
     s, u = trim_mod._trim_state(P, 24.0, jnp.asarray(row["x"]))
-    s = replace(s, wagner=trim_mod._fixed_point(P, env, s, hold_controls(P, u), 6))
+    s = replace(s, wagner=trim_mod._fixed_point(P, env, s, u, 6))
     # 1 m below the set-point, 2 m/s slow, and a roll-pitch rate kick
     s = replace(s, position_e=jnp.array([0.0, 0.0, 50.0]), velocity_b=s.velocity_b * (22.0 / 24.0),
                 omega_b=jnp.array([0.2, 0.1, 0.0]))

@@ -8,7 +8,7 @@ from scipy.optimize import brentq
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from helpers import P, body_dict, box_item, load, make_state
-from zspuffin.dynamics import immersion, hold_controls
+from zspuffin.physics.vehicle import immersion_of
 from zspuffin.environment import (make_environment, regular_wave, sphere_wetted_fraction, surface_elevation,
                                   wetted_fraction)
 from zspuffin.frames import R_from_quat
@@ -28,11 +28,11 @@ def box_vehicle(mass, z_item, cell=(0.02, 0.01, 0.01), cell_model="box-exact"):
 
 def _immersion(p, state, env=None, t=0.0):
     env = env or make_environment()
-    return immersion(p, env, state, hold_controls(p, zero_controls()), t)
+    return immersion_of(p, env, state, t)
 
 
 def equilibrium_z(p, euler=(0.0, 0.0, 0.0)):
-    f = lambda z: RHO * float(_immersion(p, make_state([0, 0, z], euler)).submerged_volume) - float(p.mass)
+    f = lambda z: RHO * float(_immersion(p, make_state([0, 0, z], euler)).volume) - float(p.mass)
     return brentq(f, -0.2, 0.2, xtol=1e-13)
 
 
@@ -56,10 +56,10 @@ def test_floating_box_metacentric_restoring_moment(heel_deg):
     GM = KB + BM - KG
     phi = np.radians(heel_deg)
     # heel at constant displacement (a wall-sided box keeps its volume when heeled about the waterline centre)
-    z = brentq(lambda zz: RHO * float(_immersion(p, make_state([0, 0, zz], (phi, 0, 0))).submerged_volume) - mass, z0 - 0.02, z0 + 0.02, xtol=1e-13)
+    z = brentq(lambda zz: RHO * float(_immersion(p, make_state([0, 0, zz], (phi, 0, 0))).volume) - mass, z0 - 0.02, z0 + 0.02, xtol=1e-13)
     im = _immersion(p, make_state([0, 0, z], (phi, 0, 0)))
     R = np.asarray(R_from_quat(make_state([0, 0, z], (phi, 0, 0)).quat_be))
-    moment_b = RHO * G * np.cross(np.asarray(im.buoyancy_moment_arm_b), R[2])
+    moment_b = RHO * G * np.cross(np.asarray(jnp.stack(im.volume_moment)), R[2])
     # wall-sided formula: GZ = sin(phi) (GM + BM tan^2(phi) / 2)
     expected = -mass * G * np.sin(phi) * (GM + 0.5 * BM * np.tan(phi) ** 2)
     assert moment_b[0] == pytest.approx(expected, rel=1e-3)
@@ -104,8 +104,8 @@ def test_tilted_box_is_sliced_like_the_exact_polyhedron(euler, depth):
     R = np.asarray(R_from_quat(state.quat_be))
     vol_exact, cen_exact = exact_box_slice(np.asarray(state.position_e), R, (L, B, H))
     im = _immersion(p, state)
-    vol = float(im.submerged_volume)
-    cen = np.asarray(im.buoyancy_moment_arm_b) / vol
+    vol = float(im.volume)
+    cen = np.asarray(jnp.stack(im.volume_moment)) / vol
     # each cell's share is exact and the cells tile the box: the volume is exact
     assert vol == pytest.approx(vol_exact, rel=1e-9)
     # buoyancy acts at the cells' centres: the centroid is right to a fraction of a cell
@@ -121,9 +121,9 @@ def test_slicing_converges_with_cell_size():
     for cell in [(0.08, 0.04, 0.04), (0.04, 0.02, 0.02), (0.02, 0.01, 0.01)]:
         for model in vol_err:
             im = _immersion(box_vehicle(3.0, 0.0, cell=cell, cell_model=model), state)
-            vol_err[model].append(abs(float(im.submerged_volume) - vol_exact) / vol_exact)
+            vol_err[model].append(abs(float(im.volume) - vol_exact) / vol_exact)
             if model == "box-exact":
-                cen_err.append(np.linalg.norm(np.asarray(im.buoyancy_moment_arm_b) / float(im.submerged_volume) - cen_exact))
+                cen_err.append(np.linalg.norm(np.asarray(jnp.stack(im.volume_moment)) / float(im.volume) - cen_exact))
     assert max(vol_err["box-exact"]) < 1e-9
     assert vol_err["linear"][2] < vol_err["linear"][0] and vol_err["linear"][2] < 0.01
     assert cen_err[2] < cen_err[1] < cen_err[0]
@@ -145,7 +145,7 @@ def test_a_box_follows_the_wave_surface():
             eta = float(surface_elevation(env, np.array(x), np.array(0.0), t))
             im = _immersion(p, make_state([x, 0, eta], (0, 0, 0)), env, t)
             # the surface is nearly flat over the box (wavelength 3.5 m): about half submerged
-            assert float(im.submerged_volume) == pytest.approx(0.5 * L * B * H, rel=0.03)
+            assert float(im.volume) == pytest.approx(0.5 * L * B * H, rel=0.03)
 
 
 @pytest.mark.parametrize("euler,depth", [((0.3, 0.5, 0.2), 0.01), ((1.0, -0.4, 0.0), -0.02), ((0.0, 1.3, 0.7), 0.05)])
@@ -166,8 +166,8 @@ def test_tilted_ellipsoid_slice_matches_numerical_integration(euler, depth):
     dv = np.prod(2 * semi / n)
     vol = wet.sum() * dv
     cen = x[wet].mean(0)
-    assert float(im.submerged_volume) == pytest.approx(vol, rel=3e-3)
-    np.testing.assert_allclose(np.asarray(im.buoyancy_moment_arm_b) / float(im.submerged_volume), cen, atol=3e-4)
+    assert float(im.volume) == pytest.approx(vol, rel=3e-3)
+    np.testing.assert_allclose(np.asarray(jnp.stack(im.volume_moment)) / float(im.volume), cen, atol=3e-4)
 
 
 def test_sphere_fraction_is_the_spherical_cap_volume():

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from helpers import P, body_dict, load, make_state, puffin_without_losses
-from zspuffin.dynamics import (added_mass_matrix, body_fluid_wrench, derivative, energy, immersion, momentum_e,
-                               hold_controls)
+from zspuffin.physics import state_derivative
+from zspuffin.physics.fuselage import fuselage_wrench
+from zspuffin.physics.vehicle import added_mass_of, energy, entry_wrench_of, momentum_e, rigid_body_mass_matrix
 from zspuffin.environment import make_environment
 from zspuffin.sim import Hold, rollout
 from zspuffin.types import zero_controls
@@ -32,7 +33,7 @@ def test_submerged_sphere_accelerates_at_force_over_mass_plus_half_displaced_mas
     p = sphere_vehicle(r, mass)
     env = make_environment()
     s = make_state([0, 0, -1.0], rotor_speed=())
-    d = derivative(p, env, s, zero_controls(0), 0.0)
+    d = state_derivative(p, env, s, zero_controls(0), 0.0)
     expected = -(mass - RHO * float(p.ellipsoids.volume.sum())) * G / (mass + RHO * V / 2)
     np.testing.assert_allclose(d.velocity_b, [0, 0, expected], rtol=1e-12, atol=1e-14)
     # and keeps that acceleration (no drag, no damping): v(t) = a t
@@ -45,8 +46,7 @@ def test_sphere_added_mass_is_half_the_displaced_mass_in_every_direction():
     p = sphere_vehicle(r, 0.5)
     env = make_environment()
     s = make_state([0, 0, -1.0])
-    wg = hold_controls(p, zero_controls())
-    M = np.asarray(added_mass_matrix(p, env, wg, immersion(p, env, s, wg, 0.0)))
+    M = np.asarray(added_mass_of(p, env, s))
     np.testing.assert_allclose(np.diag(M)[:3], RHO * 4 / 3 * np.pi * r**3 / 2, rtol=1e-12)
     np.testing.assert_allclose(M[3:, 3:], 0.0, atol=1e-15)
 
@@ -54,8 +54,7 @@ def test_sphere_added_mass_is_half_the_displaced_mass_in_every_direction():
 def test_added_mass_scales_with_the_wetted_fraction():
     p = sphere_vehicle(0.05, 0.5, cell=0.005)
     env = make_environment()
-    wg = hold_controls(p, zero_controls())
-    m = lambda z: float(added_mass_matrix(p, env, wg, immersion(p, env, make_state([0, 0, z]), wg, 0.0))[2, 2])
+    m = lambda z: float(added_mass_of(p, env, make_state([0, 0, z]))[2, 2])
     assert m(0.5) == 0.0
     assert m(0.0) == pytest.approx(0.5 * m(-1.0), rel=1e-6)
 
@@ -87,9 +86,9 @@ def test_lossless_motion_conserves_energy_and_momentum_over_1e5_steps():
     s = make_state([0, 0, -3.0], (0.2, -0.3, 0.1), velocity=(0.6, 0.1, -0.2), omega=(0.5, -0.8, 0.4))
     u = zero_controls()
     tr = rollout(p, env, s, Hold(), u, 100.0, 1e-3, 1e-1)
-    e0, e1 = energy(p, env, s, u), energy(p, env, tr.final_state, u)
-    l0, a0 = momentum_e(p, env, s, u)
-    l1, a1 = momentum_e(p, env, tr.final_state, u)
+    e0, e1 = energy(p, env, s), energy(p, env, tr.final_state)
+    l0, a0 = momentum_e(p, env, s)
+    l1, a1 = momentum_e(p, env, tr.final_state)
     assert abs(float(e1 - e0) / float(e0)) < 1e-9
     assert float(jnp.linalg.norm(l1 - l0) / jnp.linalg.norm(l0)) < 1e-9
     assert float(jnp.linalg.norm(a1 - a0) / jnp.linalg.norm(a0)) < 1e-9
@@ -128,13 +127,10 @@ def test_rk4_converges_at_fourth_order():
 
 def test_mass_matrix_is_symmetric_positive_definite_at_any_immersion():
     from zspuffin.params import load_vehicle
-    from zspuffin.dynamics import rigid_body_mass_matrix
     p = load_vehicle()
     env = make_environment()
     for z, eul in [(-1.0, (0, 0, 0)), (0.0, (0.3, 0.5, 0)), (0.01, (0, 1.2, 0)), (1.0, (0, 0, 0))]:
-        u = zero_controls()
-        wg = hold_controls(p, u)
-        M = np.asarray(rigid_body_mass_matrix(p) + added_mass_matrix(p, env, wg, immersion(p, env, make_state([0, 0, z], eul), wg, 0.0)))
+        M = np.asarray(rigid_body_mass_matrix(p) + added_mass_of(p, env, make_state([0, 0, z], eul)))
         np.testing.assert_allclose(M, M.T, atol=1e-14)
         assert np.linalg.eigvalsh(M).min() > 0
 
@@ -160,8 +156,8 @@ def test_fluid_force_drag_opposes_and_lift_is_perpendicular_for_any_alpha_beta(s
         v_r = V * np.array([np.cos(alpha) * np.cos(beta), np.sin(beta), -np.sin(alpha) * np.cos(beta)])
         a = p.aero
         only = lambda **k: type(p)(**{**vars(p), "aero": type(a)(**{**{f: 0.0 * getattr(a, f) for f in vars(a)}, "s_ref": a.s_ref, "c_ref": a.c_ref, **k})})
-        f_drag, _ = body_fluid_wrench(only(cd0=a.cd0, cd_cross=a.cd_cross), 1.2, jnp.asarray(v_r), jnp.zeros(3))
-        f_lift, _ = body_fluid_wrench(only(cl_alpha=jnp.asarray(0.8)), 1.2, jnp.asarray(v_r), jnp.zeros(3))
+        f_drag, _ = fuselage_wrench(only(cd0=a.cd0, cd_cross=a.cd_cross), 1.2, tuple(jnp.asarray(v_r)), tuple(jnp.zeros(3)))
+        f_lift, _ = fuselage_wrench(only(cl_alpha=jnp.asarray(0.8)), 1.2, tuple(jnp.asarray(v_r)), tuple(jnp.zeros(3)))
         f_drag, f_lift = np.asarray(f_drag), np.asarray(f_lift)
         assert f_drag @ v_r < 0
         np.testing.assert_allclose(np.cross(f_drag, v_r), 0.0, atol=1e-9 * V * np.linalg.norm(f_drag) + 1e-15)
@@ -188,17 +184,23 @@ def test_water_entry_conserves_momentum_with_the_added_mass():
 
 
 def test_entry_wrench_is_the_rate_of_added_mass_times_the_twist():
-    from zspuffin.dynamics import entry_wrench
+    # von Karman: tau = -k dM_A/dt nu_r. dM_A/dt here is a central difference of the added mass
+    # itself along the motion (sinking, every wetted share growing; no rotation, so the change of
+    # the elements' vertical extents that the model leaves out is zero), an answer independent
+    # of the entry stage's own rates.
     from zspuffin.params import load_vehicle
     from zspuffin.types import replace
 
     p, env = load_vehicle(), make_environment()
-    wg = hold_controls(p, zero_controls())
-    s = make_state([0, 0, 0.0], (0.2, 0.3, 0.1))
-    im = immersion(p, env, s, wg, 0.0)
+    w = jnp.array([0.0, 0.0, -0.7])  # m/s, sinking (inertial = body: level attitude)
     rng = np.random.default_rng(1)
-    rates = replace(im, strip_fraction=jnp.asarray(rng.uniform(0, 3, im.strip_fraction.shape)),
-                    ellipsoid_fraction=jnp.asarray(rng.uniform(0, 3, im.ellipsoid_fraction.shape)))
-    nu = jnp.asarray(rng.normal(size=6))
-    np.testing.assert_allclose(entry_wrench(p, env, wg, rates, nu), -added_mass_matrix(p, env, wg, rates) @ nu,
-                               rtol=1e-12, atol=1e-12)
+    for z in (0.02, 0.0, -0.01):  # the surface across the hull and the wings
+        s = make_state([0, 0, z], (0.0, 0.0, 0.0), velocity=tuple(w))
+        h = 1e-5
+        M = lambda dz: added_mass_of(p, env, replace(s, position_e=s.position_e + jnp.array([0.0, 0.0, dz])))
+        dM_dt = (M(w[2] * h) - M(-w[2] * h)) / (2 * h)
+        nu = jnp.concatenate([s.velocity_b, s.omega_b])
+        expected = -float(p.entry_momentum) * (dM_dt @ nu)
+        got = np.asarray(entry_wrench_of(p, env, s))
+        assert np.linalg.norm(expected) > 1e-3  # the entry load is not trivially zero here
+        np.testing.assert_allclose(got, expected, rtol=2e-4, atol=1e-6 * np.linalg.norm(expected))

@@ -11,7 +11,8 @@ from scipy.spatial.transform import Rotation
 
 from helpers import make_state
 from zspuffin.components.rotor import propeller, static_table, steady_state
-from zspuffin.dynamics import hold_controls, rotor_wrench
+from zspuffin.physics import state_derivative
+from zspuffin.physics.vehicle import rotor_outputs
 from zspuffin.environment import RHO_AIR, RHO_WATER_FRESH, make_environment
 from zspuffin.params import load_vehicle, read_vehicle_toml
 from zspuffin.types import Controls
@@ -115,15 +116,15 @@ def test_max_static_thrust_in_air_against_the_paper():
 
 
 def _held(gamma, throttle):
-    return hold_controls(P, Controls(wing_angle_rad=jnp.array([gamma, gamma, 0.0]), throttle=jnp.asarray(throttle)))
+    return Controls(wing_angle_rad=jnp.array([gamma, gamma, 0.0]), throttle=jnp.asarray(throttle))
 
 
 def test_rotor_wrench_is_thrust_at_the_tilted_hub_plus_the_motor_reaction():
     env = make_environment()
     gamma = np.radians(90.0)
     held = _held(gamma, [1.0, 0.0])
-    s = make_state([0.0, 0.0, 10.0], rotor_speed=(2800.0, 0.0))
-    wrench, accel, out = rotor_wrench(P, env, s, held, 0.0, details=True)
+    s = types.make_state([0.0, 0.0, 10.0], rotor_speed=(2800.0, 0.0), wing_angle=held.wing_angle_rad)
+    wrench, accel, out = rotor_outputs(P, env, s, held, 0.0)
     T = float(out.thrust[0])
     # independent geometry: R1's hub rotated by gamma about the (-y) hinge through W1's hinge point
     hinge, hub0 = np.asarray(P.rotors.hinge_b[0]), np.asarray(P.rotors.hub0_b[0])
@@ -143,7 +144,7 @@ def test_partly_immersed_rotor_blends_continuously_between_air_and_water():
     thrust = []
     for z in np.linspace(0.2, -0.2, 81):  # hub height relative to the CG, level attitude
         s = make_state([0.0, 0.0, z - float(P.rotors.hub0_b[0, 2])], rotor_speed=(300.0, 300.0))
-        thrust.append(float(rotor_wrench(P, env, s, held, 0.0, details=True)[2].thrust[0]))
+        thrust.append(float(rotor_outputs(P, env, s, held, 0.0)[2].thrust[0]))
     thrust = np.array(thrust)
     assert np.all(np.diff(thrust) >= -1e-12)  # more water, more thrust at the same speed
     assert thrust[-1] / thrust[0] == pytest.approx(RHO_WATER_FRESH / RHO_AIR, rel=1e-9)
@@ -152,13 +153,11 @@ def test_partly_immersed_rotor_blends_continuously_between_air_and_water():
 
 def test_hover_thrust_accelerates_the_vehicle_by_its_net_force():
     # High in calm air, wings at 90 deg (rotors up), both rotors at their full-throttle speed.
-    from zspuffin.dynamics import derivative
-
     w, (thrust, _, _, _) = steady_state(P.rotors, P.battery, jnp.full(2, 1.0), RHO_AIR)
     env = make_environment()
     u = Controls(wing_angle_rad=jnp.array([np.pi / 2, np.pi / 2, 0.0]), throttle=jnp.ones(2))
     s = types.make_state([0.0, 0.0, 50.0], rotor_speed=tuple(np.asarray(w)), wing_angle=u.wing_angle_rad)  # servos there
-    d = derivative(P, env, s, u, 0.0)
+    d = state_derivative(P, env, s, u, 0.0)
     np.testing.assert_allclose(d.velocity_b, [0.0, 0.0, float(jnp.sum(thrust)) / float(P.mass) - env.gravity], atol=1e-9)
     np.testing.assert_allclose(d.rotor_speed, 0.0, atol=1e-6)  # already at its steady speed
     # counter-rotating: the reaction torques cancel, the thrusts' roll moments cancel

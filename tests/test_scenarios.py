@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 
-from zspuffin.dynamics import full_volume
+from zspuffin.physics.immersion import full_volume
 import pytest
 
 from zspuffin.environment import make_environment

@@ -12,7 +12,6 @@ from zspuffin.frames import euler_from_quat
 from zspuffin.params import load_vehicle
 from zspuffin.sim import Hold, rollout
 from zspuffin.trim import _fixed_point, _trim_state, trim_sweep
-from zspuffin.dynamics import hold_controls
 from zspuffin.types import replace
 
 P = load_vehicle()
@@ -46,7 +45,7 @@ def test_a_trimmed_vehicle_flies_on_level_by_itself(sweep):
     row = sweep[5]  # 24 m/s
     env = make_environment()
     s, u = _trim_state(P, 24.0, jnp.asarray(row["x"]))
-    s = replace(s, wagner=_fixed_point(P, env, s, hold_controls(P, u), 6))
+    s = replace(s, wagner=_fixed_point(P, env, s, u, 6))
     tr = rollout(P, env, s, Hold(), u, 0.3)  # the shipped model: dynamic servos hold the wings
     assert int(tr.status) == 0
     z = np.asarray(tr.state.position_e)[:, 2]

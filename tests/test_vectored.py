@@ -10,7 +10,7 @@ import pytest
 from zspuffin.control.gaits import ControllerFileError
 from zspuffin.control.vectored import (CommandProfile, load_vectored_config, make_profile, mix, sanitize_command,
                                        vectored_config_from_dict)
-from zspuffin.dynamics import hold_controls
+from zspuffin.physics.vehicle import geometry_of
 from zspuffin.params import load_vehicle
 from zspuffin.runner import run_scenario
 
@@ -76,11 +76,11 @@ def _rotor_wrench(p, u, thrust_full=10.0):
 def test_the_thrust_axes_are_those_the_wrench_check_assumes(vehicle):
     u = mix(M, jnp.asarray([0.7, 0.4, 0.3, -0.5]))
     g = np.asarray(u.wing_angle_rad)[:2]
-    held = hold_controls(vehicle, u)
-    np.testing.assert_allclose(np.asarray(held.rotor_axis_b), np.stack([np.cos(g), 0 * g, np.sin(g)], 1), atol=1e-12)
+    held = geometry_of(vehicle, u.wing_angle_rad)
+    np.testing.assert_allclose(np.asarray(jnp.stack(held.rotor_axis, -1)), np.stack([np.cos(g), 0 * g, np.sin(g)], 1), atol=1e-12)
     hub = [_rotate_minus_y(h0 - hg, gi) + hg for h0, hg, gi in
            zip(np.asarray(vehicle.rotors.hub0_b), np.asarray(vehicle.rotors.hinge_b), g)]
-    np.testing.assert_allclose(np.asarray(held.rotor_hub_b), np.stack(hub), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(jnp.stack(held.hub, -1)), np.stack(hub), atol=1e-12)
 
 
 @pytest.mark.parametrize("axis, channel", [(0, 3), (1, 1), (2, 2)])  # roll -> M_x, pitch -> M_y, yaw -> M_z

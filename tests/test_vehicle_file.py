@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from zspuffin import cli
-from zspuffin.dynamics import full_volume
+from zspuffin.physics.immersion import full_volume
 from zspuffin.params import (
     SOURCES,
     VehicleFileError,

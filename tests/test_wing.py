@@ -9,7 +9,7 @@ import pytest
 from scipy.special import hankel2
 
 from helpers import P, body_dict, box_item, load
-from zspuffin.dynamics import wing_loads
+from zspuffin.physics.vehicle import wing_loads
 from zspuffin.sim import rk4_step
 from zspuffin.environment import make_environment
 from zspuffin.types import Controls, make_state
@@ -278,32 +278,14 @@ def test_potential_flow_flapping_makes_no_mean_force_and_the_paper_model_adds_it
     assert np.mean(gen[:, 0]) == pytest.approx(expected, rel=1e-3)
 
 
-def test_passive_fast_path_equals_the_per_strip_formulation():
-    from zspuffin.dynamics import derivative_held, hold_controls
-    from zspuffin.params import load_vehicle
-    from zspuffin.types import complete_state
-    p = load_vehicle(overrides={"wing_aero.model": "potential", "servos.model": "ideal"})
-    env = make_environment(current_e=(0.3, -0.2, 0.0), wind_e=(2.0, 1.0, 0.0))
-    u = Controls(wing_angle_rad=jnp.array([0.3, -0.2, 0.1]), throttle=jnp.array([0.2, 0.3]))
-    rng = np.random.default_rng(4)
-    for z in (-0.5, -0.02, 0.03, 1.0):  # submerged, at the surface (entry term active), in air
-        s = make_state((0.0, 0.0, z), tuple(rng.normal(0, 0.3, 3)), tuple(rng.normal(0, 0.5, 3)),
-                       tuple(rng.normal(0, 0.8, 3)), rotor_speed=(300.0, 250.0), wing_angle=u.wing_angle_rad)
-        s = complete_state(p, s)
-        held = hold_controls(p, u)
-        fast, general = derivative_held(p, env, s, held, 0.0), derivative_held(p, env, s, held, 0.0, _general=True)
-        for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(general)):
-            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
-
-
 def test_derivative_has_finite_gradients_at_rest():
     # linearising at rest (hover, floating) must not meet 0/0 in the strips' angles and speeds
-    from zspuffin.dynamics import derivative
     from zspuffin.params import load_vehicle
+    from zspuffin.physics import state_derivative
     p = load_vehicle()
     u = Controls(wing_angle_rad=jnp.zeros(3), throttle=jnp.zeros(2))
     for z in (5.0, -1.0):  # in air and under water
-        f = lambda v: derivative(p, make_environment(), make_state((0.0, 0.0, z), velocity_b=v), u, 0.0).omega_b
+        f = lambda v: state_derivative(p, make_environment(), make_state((0.0, 0.0, z), velocity_b=v), u, 0.0).omega_b
         J = jax.jacfwd(f)(jnp.zeros(3))
         assert np.all(np.isfinite(np.asarray(J)))
 

@@ -1,42 +1,26 @@
 """zspuffin: simulator and control toolkit for unmanned aerial-aquatic vehicles.
 
-Importing the package turns on float64 in JAX (simulation runs are float64 by default;
-batches may opt into float32) and JAX's persistent compilation cache in
-``$ZSPUFFIN_CACHE_DIR`` (default ``~/.cache/zspuffin/jax``; set it to an empty string
-to turn the cache off).
+Importing the package changes nothing in JAX. ``zspuffin.configure()`` turns on what the
+project's figures assume (float64, JAX's persistent compilation cache in
+``$ZSPUFFIN_CACHE_DIR``, zspuffin's XLA:CPU settings); call it first, before any JAX
+computation (see ``zspuffin.config``). The ``zspuffin`` command line calls it for you.
 """
 
-import os as _os
-
-import jax as _jax
-
-_jax.config.update("jax_enable_x64", True)
-
-
-def _enable_compilation_cache():
-    path = _os.environ.get("ZSPUFFIN_CACHE_DIR", _os.path.join(_os.path.expanduser("~"), ".cache", "zspuffin", "jax"))
-    if not path or _jax.config.jax_compilation_cache_dir:
-        return
-    _jax.config.update("jax_compilation_cache_dir", path)
-    _jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    _jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-
-
-_enable_compilation_cache()
-
+from .config import configure  # noqa: E402
 from .control.gaits import ControllerFileError, CPGController, cpg_inputs, load_cpg_config, run_cpg  # noqa: E402
 from .control.vectored import VectoredController, load_vectored_config, vectored_inputs  # noqa: E402
 from .environment import jonswap_sea, make_environment, regular_wave  # noqa: E402
 from .frames import euler_from_quat, quat_from_euler  # noqa: E402
 from .params import VehicleFileError, load_vehicle  # noqa: E402
-from .sim import Hold, Trajectory, rollout  # noqa: E402
+from .sim import Hold, Trajectory, rollout, rollout_batch  # noqa: E402
 from .types import Controls, Environment, State, VehicleParams, make_state, zero_controls  # noqa: E402
 
 __all__ = [
-    "CPGController", "ControllerFileError", "Controls", "Environment", "Hold", "State", "Trajectory",
+    "CPGController", "ControllerFileError", "Controls", "Environment", "Hold", "State", "Trajectory", "configure",
     "VectoredController", "load_vectored_config", "vectored_inputs",
     "VehicleFileError", "VehicleParams", "cpg_inputs", "euler_from_quat", "jonswap_sea", "load_cpg_config",
-    "load_vehicle", "make_environment", "make_state", "quat_from_euler", "regular_wave", "rollout", "run_cpg",
+    "load_vehicle", "make_environment", "make_state", "quat_from_euler", "regular_wave", "rollout", "rollout_batch",
+    "run_cpg",
     "zero_controls",
 ]
 

@@ -8,6 +8,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from .config import configure
+
 EXIT_BAD_INPUT = 2
 EXIT_RUN_FAILED = 3
 
@@ -78,6 +80,7 @@ def _parser():
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    configure()  # float64, the compilation cache and zspuffin's XLA:CPU settings (zspuffin.config)
     from . import scenarios
 
     if args.command == "scenarios":

@@ -14,13 +14,17 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+import jax
 import jax.numpy as jnp
+import numpy as np
+
+from . import config
 
 from .components.polar import load_polar, thin_airfoil_polar
 from .components.wing import WING_MODELS
@@ -227,8 +231,23 @@ def check_meta(top: "_Section") -> str:
     return name
 
 
+_WARNED_FLOAT32 = []
+
+
+def _warn_if_float32():
+    if not jax.config.jax_enable_x64 and not config.CONFIGURED and not _WARNED_FLOAT32:
+        _WARNED_FLOAT32.append(True)
+        warnings.warn("zspuffin: JAX runs in float32 (jax_enable_x64 is off), so the vehicle is loaded in float32; "
+                      "zspuffin's results are float64 figures: call zspuffin.configure() before any JAX "
+                      "computation (or zspuffin.configure(x64=False) to keep float32 and silence this)", stacklevel=3)
+
+
 def load_vehicle(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> VehicleParams:
-    """Load, validate and convert a vehicle file (default: the shipped ZS-Puffin)."""
+    """Load, validate and convert a vehicle file (default: the shipped ZS-Puffin).
+
+    The numbers become arrays of JAX's default float type: float64 after ``zspuffin.configure()``;
+    without it (``jax_enable_x64`` off) float32, with a warning the first time."""
+    _warn_if_float32()
     path = Path(path) if path is not None else default_vehicle_path()
     file = str(path)
     raw = read_toml(path)

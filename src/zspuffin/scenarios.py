@@ -17,7 +17,7 @@ from .control.flight import (WaterExitController, check_two_rotors, exit_inputs,
                              throttle_for, transition_inputs)
 from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_inputs
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
-from .dynamics import immersion, hold_controls, wing_geometry
+from .physics.vehicle import immersion_of
 from .frames import attitude_of
 from .sim import Hold
 from .types import Controls, Environment, State, VehicleParams, make_state, zero_controls
@@ -75,18 +75,17 @@ def settle_time(time, states: State) -> float | None:
 
 
 @jax.jit
-def _final_immersion(p, env, final: State, controls: Controls, t):
-    return immersion(p, env, final, hold_controls(p, controls), t)
+def _final_immersion(p, env, final: State, t):
+    return immersion_of(p, env, final, t)
 
 
 def floating_metrics(p: VehicleParams, env: Environment, time, states: State, controls: Controls,
                      final: State) -> dict:
     """Hydrostatic figures of the final state and how the run got there."""
-    last_controls = jax.tree.map(lambda a: jnp.asarray(a[-1]), controls)
-    im = _final_immersion(p, env, final, last_controls, jnp.asarray(float(np.asarray(time)[-1])))
-    vol = float(im.submerged_volume)
+    im = _final_immersion(p, env, final, jnp.asarray(float(np.asarray(time)[-1])))
+    vol = float(im.volume)
     R = attitude_of(np.asarray(final.quat_be))[1]
-    cb_b = np.asarray(im.buoyancy_moment_arm_b) / vol if vol > 0 else np.full(3, np.nan)
+    cb_b = np.asarray(jnp.stack(im.volume_moment)) / vol if vol > 0 else np.full(3, np.nan)
     z = np.asarray(states.position_e)[:, 2]
     return {
         "submerged_volume_m3": vol,
@@ -110,8 +109,7 @@ def _submerged_state(p, env):
 
 @jax.jit
 def _level_submerged_volume(p, env, z, wing_angle):
-    wg = wing_geometry(p, wing_angle, jnp.zeros(p.rotors.diameter.shape[0], z.dtype), wing_angle)
-    return immersion(p, env, dataclasses.replace(level_state(p, z), wing_angle=wing_angle), wg, 0.0).submerged_volume
+    return immersion_of(p, env, dataclasses.replace(level_state(p, z), wing_angle=wing_angle), 0.0).volume
 
 
 def _floating_state(p, env, wing_angle=(0.0, 0.0, 0.0)):
@@ -268,8 +266,7 @@ VERTICAL_HOLD_S = 1.0  # s: ... held for this long
 def _submerged_volumes(p, env, states: State, times):
     """Submerged volume (m^3) of each state of a trajectory, with its own wing angles."""
     def one(s, t):
-        wg = wing_geometry(p, s.wing_angle, jnp.zeros_like(s.rotor_speed), s.wing_angle)
-        return immersion(p, env, s, wg, t).submerged_volume
+        return immersion_of(p, env, s, t).volume
     return jax.vmap(one)(states, times)
 
 

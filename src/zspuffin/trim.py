@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .dynamics import derivative_held, hold_controls
 from .environment import make_environment
+from .physics import state_derivative
 from .types import Controls, Environment, VehicleParams, complete_state, make_state, replace
 
 BOUNDS = (np.array([math.radians(-10.0), 0.0, -0.6, 0.0]), np.array([math.radians(30.0), 1.0, 0.6, 5000.0]))
@@ -39,11 +39,11 @@ def _trim_state(p: VehicleParams, speed, x):
     return complete_state(p, s), u
 
 
-def _fixed_point(p, env, s, held, iterations):
+def _fixed_point(p, env, s, controls, iterations):
     """Steady Wagner states: the root of their rates (z_j = A_j Q, with Q depending on z through
     the lifting line), by Newton's method on the rates (plain iteration diverges: the lifting
     line's feedback gain exceeds 1 where the section's lift slope is steep); see _settled."""
-    return _settled(p, env, s, held, iterations)[0].wagner
+    return _settled(p, env, s, controls, iterations)[0].wagner
 
 
 # Newton steps on the Wagner fixed point beyond the ones asked for, while its rates are not yet
@@ -53,7 +53,7 @@ SETTLE_MAX_EXTRA = 14
 SETTLE_TOLERANCE = 1e-10
 
 
-def _settled(p, env, s, held, iterations):
+def _settled(p, env, s, controls, iterations):
     """(the state with its Wagner states settled by at least ``iterations`` Newton steps, the
     derivative there), with one copy of the derivative: each step takes the rates from the
     Jacobian's own primal evaluation, and one step more gives the derivative at the last
@@ -63,7 +63,7 @@ def _settled(p, env, s, held, iterations):
     tol = SETTLE_TOLERANCE * (1.0 + jnp.sqrt(jnp.sum(s.velocity_b * s.velocity_b)))
 
     def rates(zf):
-        d = derivative_held(p, env, replace(s, wagner=zf.reshape(shape)), held, 0.0)
+        d = state_derivative(p, env, replace(s, wagner=zf.reshape(shape)), controls, 0.0)
         return d.wagner.reshape(-1), d
 
     def body(carry):
@@ -90,7 +90,7 @@ def settled_derivative(p: VehicleParams, env: Environment, speed, x, wings):
     s, u = _trim_state(p, speed, x)
     u = replace(u, wing_angle_rad=wings)
     s = replace(s, wing_angle=wings)
-    return _settled(p, env, s, hold_controls(p, u), 6)[1]
+    return _settled(p, env, s, u, 6)[1]
 
 
 _SETTLED_LOCK = threading.Lock()

@@ -26,6 +26,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ..core.integrators import rk4_step
 from ..types import Battery, Rotors
 
 SIGN_SCALE = 1.0  # rad/s: width of the smooth sign of the no-load friction
@@ -95,8 +96,6 @@ def steady_state(r: Rotors, b: Battery, duty, rho, v_axial=0.0, duration=3.0, dt
     RK4 on the rotor equation alone (the vehicle held still); returns the speeds and
     (thrust, motor torque, current, battery voltage) there.
     """
-    from ..sim import rk4_step
-
     f = lambda w, t: rotor_speed_derivative(r, b, duty, w, rho, v_axial)[0]
     w0 = jnp.zeros_like(r.diameter)
     w, _ = jax.lax.scan(lambda w, i: (rk4_step(f, w, 0.0, dt), None), w0, None, length=round(duration / dt))

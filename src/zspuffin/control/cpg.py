@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..sim import rk4_step
+from ..core.integrators import rk4_step
 from ..types import pytree, replace
 
 TWO_PI = 2.0 * math.pi

@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..frames import R_from_quat, cross, matvec
+from ..physics import state_derivative
 from ..params import _Section, check_meta, read_toml, reraise_as
 from ..types import Controls, VehicleParams, pytree
 from .gaits import ControllerFileError
@@ -627,7 +628,6 @@ def _pitch_acc_grid(pq: VehicleParams, env, speed, alphas, w3s):
     off, W1 and W2 untilted (``pq``: ideal servos, quasi-steady wings). One point after the
     other (``lax.map``): this compiles in about 60% of the time of a vmapped grid."""
     from .. import trim as trim_mod
-    from ..dynamics import derivative_held, hold_controls
 
     n = pq.rotors.diameter.shape[0]
 
@@ -635,7 +635,7 @@ def _pitch_acc_grid(pq: VehicleParams, env, speed, alphas, w3s):
         alpha, w3 = point
         s, _ = trim_mod._trim_state(pq, speed, jnp.stack([alpha, 0.0 * alpha, w3, 0.0 * alpha]))
         u = Controls(wing_angle_rad=jnp.stack([0.0 * w3, 0.0 * w3, w3]), throttle=jnp.zeros((n,), w3.dtype))
-        return derivative_held(pq, env, s, hold_controls(pq, u), 0.0).omega_b[1]
+        return state_derivative(pq, env, s, u, 0.0).omega_b[1]
 
     a, w = jnp.meshgrid(alphas, w3s, indexing="ij")
     return jax.lax.map(pitch_acc, (a.reshape(-1), w.reshape(-1))).reshape(a.shape)

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..frames import R_from_quat
+from ..sim import Hold, check_controller_rate
 from ..types import Controls, pytree
 from .flight import (HOVER_AGAIN, LEVEL_PHASE, PITCH_OVER, ExitInputs, ExitState, HoverController,
                      HoverState, TransitionController, WaterExitController, jax_tree_where)
@@ -329,8 +330,6 @@ def mode_log(time, ctrl_states: SupervisorState) -> list[dict]:
 def _one_step_kinds(sup: "Supervisor") -> dict:
     """Controllers a one-step plan stands for: controller -> (its inputs' field, mode). A Hold
     (of zero controls: rotors off, wings neutral) is the floating mode, with no inputs."""
-    from ..sim import Hold
-
     _, vc, cc = sup._subs()
     return {cc: ("cpg", FLAPPING), vc: ("vectored", VECTORED), WaterExitController(sup.dt): ("exit", WATER_EXIT),
             Hold(): (None, FLOATING)}
@@ -339,8 +338,6 @@ def _one_step_kinds(sup: "Supervisor") -> dict:
 def can_supervise(controller, ctrl_dt: float) -> bool:
     """Whether :func:`supervised` can take ``controller`` (its kind and rate) at ``ctrl_dt``: a
     cheap check before making a template."""
-    from ..sim import check_controller_rate
-
     sup = Supervisor()
     if controller != sup and controller not in _one_step_kinds(sup):
         return False

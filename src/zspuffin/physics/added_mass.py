@@ -1,0 +1,92 @@
+"""Added mass of the wetted hull ellipsoids and wing strips: mass-matrix blocks and Kirchhoff terms.
+
+Body level (hull ellipsoids, Fossen 2011 eqs. 6.43, 10.1; NOTES.md item 1):
+
+    M_A nu_dot + C_A(nu_r) nu_r + M_A [omega x v_c; 0],
+    C_A(nu_r) nu_r = [omega x p1; omega x p2 + v_r x p1],  [p1; p2] = M_A nu_r
+
+(the v_r x p1 part is the Munk moment; the last term is the uniform current's rate in body axes).
+Each element is scaled by its wetted share and by rho_water / 1000 (the coefficients are stored
+per 1000 kg/m^3).
+
+Strip level (a rigid flat plate with fluid impulse P = m_n w n, H = I_p alpha_dot p about its
+mid-chord): Kirchhoff's equations in the strip's frame give the loads F = -m_n (w' n + w omega_s
+x n), M = -m_n w (u x n) - omega_s x H. The m_n g . nu' part of w' is in the mass matrix; the rest
+(kappa) is a load here. The strip's rows g9 = [n, r x n, h_g] and e9 = [0, p, h_e] have one hinge
+entry each (every strip rides on one wing), so the hinge block of the 9x9 mass matrix is diagonal.
+"""
+
+from __future__ import annotations
+
+from ..core.rows import TRIL, cross_rows, dot_rows, lead_sum, sum_ordered, symmetric_rows
+from .constants import PITCH_TRIL
+
+
+def water_scale(env):
+    return env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
+
+
+def hull_added_mass(k, env, ellipsoid_fraction):
+    """The wetted ellipsoids' 6x6 added mass about the CG as rows M[i][j] (B,)."""
+    m = k.ell_am @ (water_scale(env) * ellipsoid_fraction)
+    return symmetric_rows({ij: m[i] for i, ij in enumerate(TRIL)})
+
+
+def added_mass_coriolis(M, nu_r, omega, current_b):
+    """C_A(nu_r) nu_r + M [omega x v_c; 0] (6 rows) for the added mass M (rows M[i][j])."""
+    oc = cross_rows(omega, current_b)
+    pa = [sum_ordered([M[i][j] * nu_r[j] for j in range(6)]) for i in range(6)]
+    dcur = [sum_ordered([M[i][j] * oc[j] for j in range(3)]) for i in range(6)]
+    c_a = cross_rows(omega, pa[:3]) + tuple(a + b for a, b in zip(cross_rows(omega, pa[3:]),
+                                                                  cross_rows(nu_r[:3], pa[:3]), strict=True))
+    return [c_a[i] + dcur[i] for i in range(6)]
+
+
+def strip_added_masses(k, env, strip_fraction):
+    """Wetted normal added mass m_n (S, B) kg and pitch added inertia I_p (S, B) kg m^2 of the strips."""
+    scale = water_scale(env)
+    return scale * strip_fraction * k.m_n, scale * strip_fraction * k.i_p
+
+
+def strip_kirchhoff_loads(k, g, flow, m_n, i_p, omega, current_b, garrick_suction: bool):
+    """Kirchhoff's added-mass loads on each strip (force and moment, 3 rows (S, B) each), except
+    the mass-matrix part. ``garrick_suction``: the section model has Garrick's leading-edge
+    suction, which replaces the acyclic edge suction (the chordwise part of -m_n w omega_s x n)."""
+    n, th = g.normal, flow.strip_rate
+    wn_w = dot_rows(flow.u_water, n)
+    kappa = dot_rows(n, cross_rows(omega, current_b))
+    if th is not None:
+        kappa = th * (dot_rows(cross_rows(k.axis, n), flow.u_water) + dot_rows(n, cross_rows(flow.omega_strip, g.arm))) + kappa
+    on = cross_rows(flow.omega_strip, n)
+    f_t = tuple(-(m_n * wn_w) * on[i] for i in range(3))
+    F = [-(m_n * kappa) * n[i] + f_t[i] for i in range(3)]
+    if garrick_suction:
+        ftc = dot_rows(f_t, g.chord_dir)
+        F = [F[i] - ftc * g.chord_dir[i] for i in range(3)]
+    un, op = cross_rows(flow.u_water, n), cross_rows(flow.omega_strip, k.pitch)
+    M = [-(m_n * wn_w) * un[i] - (i_p * flow.pitch_rate) * op[i] for i in range(3)]
+    return F, M
+
+
+def strip_rows(g):
+    """The strips' body rows g6 = [n, r x n] (6 rows (S, B)) and hinge entries h_g = arm . n."""
+    return tuple(g.normal) + cross_rows(g.center, g.normal), dot_rows(g.arm, g.normal)
+
+
+def strip_mass_blocks(k, env, m_n, strip_fraction, g6, gh=None):
+    """Blocks of sum_s m_n g9 g9^T + I_p e9 e9^T: the body block (dict of the lower triangle's
+    rows), and with the hinge entries ``gh`` (dynamic servos) the body-hinge coupling B[i][j]
+    (6 x 3 rows) and the hinge diagonal (3 rows)."""
+    mg = [m_n * g6[i] for i in range(6)]
+    pm = (water_scale(env) * k.pitch_mass) @ strip_fraction  # (18, B)
+    body = {ij: lead_sum(mg[ij[0]] * g6[ij[1]]) for ij in TRIL}
+    for e, ij in enumerate(PITCH_TRIL):
+        body[ij] = body[ij] + pm[e]
+    if gh is None:
+        return body, None, None
+    mgh = m_n * gh
+    h_mass = k.onehot @ (mgh * gh)
+    hinge = [h_mass[j] + pm[15 + j] for j in range(3)]
+    cpl = [k.onehot @ (mgh * g6[i]) for i in range(6)]
+    coupling = [[cpl[i][j] + (pm[6 + 3 * (i - 3) + j] if i >= 3 else 0.0) for j in range(3)] for i in range(6)]
+    return body, coupling, hinge

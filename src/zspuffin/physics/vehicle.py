@@ -1,0 +1,132 @@
+"""The physics of one vehicle in the ``State`` pytree: the quantities of one state, computed by
+the same stages as the derivative (constants without a batch axis, rows of scalars). For
+analysis, metrics and the physics tests; all of them jit and vmap."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..core.rows import TRIL, body_rows, dot_rows, rotation_rows, symmetric_rows
+from ..frames import R_from_quat, matvec
+from ..types import Controls, Environment, State, VehicleParams, complete_state
+from . import added_mass as am
+from .constants import vehicle_constants
+from .geometry import geometry, rotor_wing_rate, strip_wing_rate
+from .immersion import Immersion, immersion
+from .rotors import RotorOutputs, rotor_loads
+from .strips import section_model, strip_flow, strip_wrench
+from .water_entry import water_entry
+
+
+def _stages(p, state: State, wing_angle=None):
+    k = vehicle_constants(p, nb=0)
+    g = geometry(k, state.wing_angle if wing_angle is None else wing_angle)
+    return k, g, rotation_rows(state.quat_be)
+
+
+def geometry_of(p: VehicleParams, wing_angle):
+    """Strip and rotor geometry of one vehicle at the wing angles (3,) rad (``Geometry`` of rows
+    (S,) and (R,); ``jnp.stack(g.hub, -1)`` gives the hubs as (R, 3))."""
+    return geometry(vehicle_constants(p, nb=0), wing_angle)
+
+
+def immersion_of(p: VehicleParams, env: Environment, state: State, t=0.0) -> Immersion:
+    """Wetted shares, submerged volume and its moment with the wings at the state's angles."""
+    state = complete_state(p, state)
+    k, g, R = _stages(p, state)
+    return immersion(p, env, k, g, state.position_e, R, t)
+
+
+def added_mass_of(p: VehicleParams, env: Environment, state: State, t=0.0):
+    """6x6 added mass about the CG (kg, kg m, kg m^2) of the wetted hull and strips (wings held at
+    the state's angles)."""
+    state = complete_state(p, state)
+    k, g, R = _stages(p, state)
+    im = immersion(p, env, k, g, state.position_e, R, t)
+    m_n, _ = am.strip_added_masses(k, env, im.strip_fraction)
+    g6, _ = am.strip_rows(g)
+    body, _, _ = am.strip_mass_blocks(k, env, m_n, im.strip_fraction, g6)
+    hull = am.hull_added_mass(k, env, im.ellipsoid_fraction)
+    M = symmetric_rows({ij: body[ij] + hull[ij[0]][ij[1]] for ij in TRIL})
+    return jnp.stack([jnp.stack(row) for row in M])
+
+
+def rigid_body_mass_matrix(p: VehicleParams):
+    return vehicle_constants(p, nb=0).rigid
+
+
+def energy(p: VehicleParams, env: Environment, state: State, t=0.0):
+    """Kinetic energy 1/2 nu^T (M_RB + M_A) nu (still water) plus gravity potential."""
+    M = rigid_body_mass_matrix(p) + added_mass_of(p, env, state, t)
+    nu = jnp.concatenate([state.velocity_b, state.omega_b])
+    return 0.5 * nu @ M @ nu + p.mass * env.gravity * state.position_e[2]
+
+
+def momentum_e(p: VehicleParams, env: Environment, state: State, t=0.0):
+    """Linear and angular impulse (body + fluid) in the inertial frame, about the origin."""
+    M = rigid_body_mass_matrix(p) + added_mass_of(p, env, state, t)
+    h = M @ jnp.concatenate([state.velocity_b, state.omega_b])
+    R = R_from_quat(state.quat_be)
+    lin_e = matvec(R, h[:3])
+    return lin_e, matvec(R, h[3:]) + jnp.cross(state.position_e, lin_e)
+
+
+def rotor_outputs(p: VehicleParams, env: Environment, state: State, controls: Controls, t=0.0):
+    """The rotors' body wrench (6,), accelerations (R,) and RotorOutputs for one state, the
+    wings at the state's angles and moving at its wing rates."""
+    state = complete_state(p, state)
+    k, g, R = _stages(p, state)
+    v, om = tuple(state.velocity_b), tuple(state.omega_b)
+    cur, wnd = body_rows(R, env.current_e), body_rows(R, env.wind_e)
+    wrench, accel, _, out = rotor_loads(p, env, k, g, controls.throttle, state.rotor_speed, state.position_e, R, v, om,
+                                        cur, wnd, t, rotor_wing_rate(k, state.wing_rate))
+    return jnp.stack(wrench), accel, out
+
+
+def entry_wrench_of(p: VehicleParams, env: Environment, state: State, t=0.0):
+    """The water-entry body wrench (6,) of one state (wings held at its angles)."""
+    state = complete_state(p, state)
+    k, g, R = _stages(p, state)
+    v, om = tuple(state.velocity_b), tuple(state.omega_b)
+    cur = body_rows(R, env.current_e)
+    im = immersion(p, env, k, g, state.position_e, R, t)
+    nu_r = tuple(v[i] - cur[i] for i in range(3)) + om
+    g6, _ = am.strip_rows(g)
+    body, _ = water_entry(p, env, k, g, im, state.position_e, R, v, om, nu_r, t, g6)
+    return jnp.stack(body)
+
+
+def wing_loads(p: VehicleParams, env: Environment, state: State, nu_dot, t=0.0):
+    """Total fluid load on the wing strips for prescribed accelerations ``nu_dot`` (9,: body twist
+    rate, then the W1-W3 angular accelerations), the wings at the state's angles and rates.
+
+    Returns the generalised force (9,: force and moment on the body about the CG, moments about
+    the W1-W3 hinges) including the strips' added-mass reaction -M_A nu_dot, and the Wagner-state
+    rates (S, 2). For prescribed-motion checks (Theodorsen, Garrick, the UVLM cross-check)."""
+    state = complete_state(p, state)
+    k, g, R = _stages(p, state)
+    v, om = tuple(state.velocity_b), tuple(state.omega_b)
+    cur, wnd = body_rows(R, env.current_e), body_rows(R, env.wind_e)
+    im = immersion(p, env, k, g, state.position_e, R, t)
+    th = strip_wing_rate(k, state.wing_rate)
+    flow = strip_flow(env, k, g, im.strip_fraction, state.position_e, R, v, om, cur, wnd, t, th)
+    m_n, i_p = am.strip_added_masses(k, env, im.strip_fraction)
+    section = section_model(p)
+    F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, om, cur, section.garrick_suction)
+    f_n, f_c, m_p, z_dot = section.loads(p, env, k, flow, im.strip_fraction, state.wagner.T)
+    F = [F_k[i] + f_n * g.normal[i] + f_c * g.chord_dir[i] for i in range(3)]
+    M = [M_k[i] + m_p * k.pitch[i] for i in range(3)]
+    body, hinge = strip_wrench(k, g, F, M, dynamic=True)
+    # the added-mass reaction -sum m_n g9 (g9 . nu_dot) - I_p e9 (e9 . nu_dot)
+    g6, gh = am.strip_rows(g)
+    hinge_acc = strip_wing_rate(k, nu_dot[6:])
+    a = m_n * (sum(g6[i] * nu_dot[i] for i in range(6)) + gh * hinge_acc)
+    b = i_p * (dot_rows(k.pitch, nu_dot[3:6]) + k.eh * hinge_acc)
+    react = [jnp.sum(a * g6[i]) for i in range(3)] + [jnp.sum(a * g6[i] + b * k.pitch[i - 3]) for i in range(3, 6)]
+    react_h = k.onehot @ (a * gh + b * k.eh)
+    gen = jnp.stack([body[i] - react[i] for i in range(6)] + [hinge[j] - react_h[j] for j in range(3)])
+    return gen, z_dot.T
+
+
+__all__ = ["Immersion", "RotorOutputs", "added_mass_of", "energy", "entry_wrench_of", "geometry_of", "immersion_of", "momentum_e", "rigid_body_mass_matrix",
+           "rotor_outputs", "wing_loads"]

@@ -1,0 +1,269 @@
+"""The rollout engine: one loop for one vehicle and for a batch (batch last inside).
+
+``run`` integrates a batch of complete states (batch in front) with a controller called for
+all vehicles at once (``jax.vmap``) at each control step; its commands are held while RK4
+integrates the batch in the physics' batch-last layout (``physics.derivative``); with ideal
+servos the wing geometry is built once per control step (``physics.hold``). ``rollout`` is
+``run`` for one vehicle (a batch of one).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from ..core.integrators import rk4_step
+from ..core.rows import REDUCE_ROWS
+from ..physics.constants import vehicle_constants
+from ..physics.derivative import HELD_SERVO_MODELS, derivative, from_rows, hold, to_rows
+from ..types import Controls, Environment, State, VehicleParams, complete_state, pytree
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_OUT_OF_BOUNDS = 2
+STATUS_MESSAGES = {
+    STATUS_OK: "ok",
+    STATUS_NONFINITE: "non-finite state",
+    STATUS_OUT_OF_BOUNDS: "left the world bounds",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Hold:
+    """Passive controller: holds the controls given as its inputs."""
+
+    def init(self, inputs, state):
+        return ()
+
+    def __call__(self, inputs: Controls, ctrl_state, t, state):
+        return ctrl_state, inputs
+
+
+@pytree
+class Trajectory:
+    """A rollout: states, controller states and held controls at every control step, and the run's health."""
+
+    time: jax.Array  # (n,) s, at each control step (first row: the initial state)
+    state: State  # stacked (n, ...)
+    controls: Controls  # stacked (n, ...), the commands applied from that time on
+    ctrl_states: Any  # the controller's state at each control step, stacked (n, ...)
+    status: jax.Array  # int, STATUS_*
+    fail_time: jax.Array  # s, when the status left ok (nan if ok)
+    final_state: State  # the last healthy state
+    final_ctrl_state: Any
+
+
+def check_controller_rate(controller, ctrl_dt: float):
+    """Raise ValueError if the controller cannot run at ctrl_dt (its optional ``check_ctrl_dt``)."""
+    check = getattr(controller, "check_ctrl_dt", None)
+    if check is not None:
+        check(ctrl_dt)
+
+
+def _weakly_typed(x) -> bool:
+    """A JAX array (or tracer) whose dtype gives way to the other operand's, as a Python number's."""
+    return bool(getattr(x, "weak_type", False) or getattr(getattr(x, "aval", None), "weak_type", False))
+
+
+def check_ctrl_state(controller, given, expected, batch: int | None = None):
+    """Raise ValueError, naming the first difference, unless ``given`` (a ``ctrl_state0``) has the
+    tree structure, shapes and dtypes of ``expected`` (the controller's own ``init``; with
+    ``batch``, each leaf of ``given`` has the batch in front of ``expected``'s shape)."""
+    name = f"{type(controller).__name__}.init"
+    t_given, t_expected = jax.tree.structure(given), jax.tree.structure(expected)
+    if t_given != t_expected:
+        raise ValueError(f"ctrl_state0 is not a state of this controller: {name} gives {t_expected}, "
+                         f"ctrl_state0 is {t_given}")
+    for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(given), jax.tree.leaves(expected)):
+        want = ((batch,) if batch is not None else ()) + tuple(jnp.shape(b))
+        got, dt_got, dt_want = tuple(jnp.shape(a)), jnp.result_type(a), jnp.result_type(b)
+        # (a plain number or a weakly typed array from init takes the given leaf's dtype, as scan's carry)
+        typed = hasattr(b, "dtype") and not _weakly_typed(b) and not _weakly_typed(a)
+        if got != want or (typed and dt_got != dt_want):
+            raise ValueError(f"ctrl_state0{jax.tree_util.keystr(path)} has shape {got} and dtype {dt_got}; "
+                             f"{name} gives shape {want} and dtype {dt_want}"
+                             + (f" ({batch} vehicles in front)" if batch is not None else ""))
+
+
+def steps_for(duration: float, sim_dt: float, ctrl_dt: float):
+    """(control steps, physics steps per control step); structural errors raise here, at trace time."""
+    if not (sim_dt > 0 and ctrl_dt > 0 and duration > 0):
+        raise ValueError(f"duration ({duration}), sim_dt ({sim_dt}) and ctrl_dt ({ctrl_dt}) must be > 0")
+    sub = round(ctrl_dt / sim_dt)
+    if sub < 1 or abs(sub * sim_dt - ctrl_dt) > 1e-9 * ctrl_dt:
+        raise ValueError(f"ctrl_dt ({ctrl_dt}) must be a whole multiple of sim_dt ({sim_dt})")
+    n = math.ceil(round(duration / ctrl_dt, 9))
+    return n, sub
+
+
+def _pack(tree, dtype, batched: bool = False):
+    """The leaves of ``tree`` of ``dtype`` as one flat vector, and the other leaves (a list);
+    ``batched``: leaves with a batch in front, one row (B, F) per vehicle.
+
+    A rollout records one such vector per control step: one in-place update of one buffer.
+    As separate leaves, XLA:CPU's multi-output fusion merges their updates into one fusion,
+    which it cannot emit in place: it rewrote every recorded row at every control step.
+    """
+    leaves = jax.tree.leaves(tree)
+    lead = (leaves[0].shape[0],) if batched else ()
+    same = [jnp.reshape(x, lead + (-1,)) for x in leaves if x.dtype == dtype]
+    other = [x for x in leaves if x.dtype != dtype]
+    return (jnp.concatenate(same, -1) if same else jnp.zeros(lead + (0,), dtype)), other
+
+
+def _unpack(packed, like, dtype, batched: bool = False):
+    """Inverse of ``_pack`` for stacked records (leading axis n), shaped as the tree ``like``;
+    ``batched``: records (n, B, F) of leaves like (B, ...), returned as (B, n, ...)."""
+    vec, other = packed
+    leaves, treedef = jax.tree.flatten(like)
+    lead = vec.shape[:-1]
+    out, i, j = [], 0, 0
+    for x in leaves:
+        shape = x.shape[1:] if batched else x.shape
+        if x.dtype == dtype:
+            n = math.prod(shape)
+            out.append(vec[..., i:i + n].reshape(lead + shape))
+            i += n
+        else:
+            out.append(other[j])
+            j += 1
+        if batched:
+            out[-1] = jnp.swapaxes(out[-1], 0, 1)
+    return jax.tree.unflatten(treedef, out)
+
+
+def healthy_rows(x, env):
+    """Per vehicle (batch last): every state entry finite, and the CG inside the world bounds;
+    x a tuple of arrays (..., B)."""
+    rows = [jnp.isfinite(a.reshape(-1, a.shape[-1])) for a in x]
+    finite = jnp.all(jnp.stack([jnp.all(r[i:i + REDUCE_ROWS], axis=0) for r in rows
+                                for i in range(0, r.shape[0], REDUCE_ROWS)]), axis=0)
+    pos = x[0]
+    inside = ((jnp.abs(pos[0]) <= env.bounds_xy) & (jnp.abs(pos[1]) <= env.bounds_xy)
+              & (pos[2] >= env.bounds_z[0]) & (pos[2] <= env.bounds_z[1]))
+    return finite, inside
+
+
+def rk4_rows(p, env, k, x, held, t, dt):
+    """One RK4 step of the batch-last state x, then unit quaternions."""
+    new = rk4_step(lambda xx, tt: derivative(p, env, k, xx, held, tt), x, t, dt)
+    qn = new[1] / jnp.sqrt(jnp.sum(new[1] * new[1], axis=0, keepdims=True))
+    return (new[0], qn) + new[2:]
+
+
+def _held_start(p, x, u):
+    """With ideal servos the wing angles follow the commands (their rates are zero)."""
+    if p.servo_model in HELD_SERVO_MODELS:
+        return x[:5] + (u[1], jnp.zeros_like(x[6]), x[7])
+    return x
+
+
+def step(p: VehicleParams, env: Environment, state: State, controls: Controls, t, dt) -> State:
+    """One RK4 step of one complete state (or a batch, in front) with held controls."""
+    single = state.velocity_b.ndim == 1
+    if single:
+        state, controls = jax.tree.map(lambda a: a[None], (state, controls))
+    k = vehicle_constants(p)
+    u = (controls.throttle.T, controls.wing_angle_rad.T)
+    new = from_rows(rk4_rows(p, env, k, _held_start(p, to_rows(state), u), hold(p, k, u), t, dt))
+    return jax.tree.map(lambda a: a[0], new) if single else new
+
+
+def _where_batch(good, a, b):
+    """Per vehicle a where ``good`` else b, for arrays with the batch in front."""
+    return jnp.where(good.reshape(good.shape + (1,) * (a.ndim - 1)), a, b)
+
+
+def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n_ctrl: int, sub: int,
+        sim_dt: float, ctrl_dt: float, t0, batched_inputs: bool = False, record: bool = True,
+        unroll: int = 1, ctrl_state0=None) -> Trajectory:
+    """Integrate a batch of complete states (batch in front): n_ctrl + 1 control steps (the last
+    only asks the controller for its next command: the trajectory's last row of controls), the
+    controller called for the whole batch (``jax.vmap``), zero-order hold, RK4, health per
+    vehicle. ``ctrl_state0``: the controllers' initial states, batch in front (default:
+    ``controller.init`` of each vehicle). Returns a Trajectory with the batch in front; with
+    ``record=False`` its time, state, controls and controller states are None.
+    """
+    k = vehicle_constants(p)
+    dtype = states.position_e.dtype
+    in_u = 0 if batched_inputs else None
+    cs0 = jax.vmap(controller.init, in_axes=(in_u, 0))(inputs, states)  # (unused if ctrl_state0 is given)
+    if ctrl_state0 is not None:
+        ref = jax.tree.map(lambda a: a[0], cs0)
+        check_ctrl_state(controller, ctrl_state0, ref, states.position_e.shape[0])
+        cs0 = ctrl_state0
+    call = jax.vmap(controller, in_axes=(in_u, 0, None, 0))
+    x0 = to_rows(states)
+    layout = []  # the recorded tree's shapes and dtypes, noted when the scan traces its body
+
+    def control_step(carry, j):
+        x, cs, status, t_fail = carry
+        t = t0 + j * ctrl_dt
+        cs_new, u = call(inputs, cs, t, from_rows(x))
+        cu = (u.throttle.T, u.wing_angle_rad.T)
+        held = hold(p, k, cu)  # (ideal servos: the geometry at the commands, once per control step)
+        new, _ = jax.lax.scan(lambda s, i: (rk4_rows(p, env, k, s, held, t + i * sim_dt, sim_dt), None),
+                              _held_start(p, x, cu), jnp.arange(sub, dtype=dtype), unroll=unroll)
+        finite, inside = healthy_rows(new, env)
+        active = j < n_ctrl
+        new_status = jnp.where((status != STATUS_OK) | ~active, status,
+                               jnp.where(~finite, STATUS_NONFINITE, jnp.where(~inside, STATUS_OUT_OF_BOUNDS, STATUS_OK)))
+        good = (new_status == STATUS_OK) & active
+        x_out = tuple(jnp.where(good, a, b) for a, b in zip(new, x, strict=True))
+        cs_out = jax.tree.map(lambda a, b: _where_batch(good, a, b), cs_new, cs)
+        t_fail = jnp.where((status == STATUS_OK) & (new_status != STATUS_OK), t + ctrl_dt, t_fail)
+        if not record:
+            return (x_out, cs_out, new_status, t_fail), None
+        rec = jax.tree.map(jnp.asarray, (from_rows(x_out), u, cs_out))  # (a controller may give numbers)
+        layout.append(jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), rec))  # at trace time
+        return (x_out, cs_out, new_status, t_fail), _pack(rec, dtype, batched=True)
+
+    batch = states.position_e.shape[0]
+    # an unhealthy initial state fails at t0 (and stays the "last" state, there being no other)
+    finite0, inside0 = healthy_rows(x0, env)
+    status0 = jnp.where(~finite0, STATUS_NONFINITE, jnp.where(~inside0, STATUS_OUT_OF_BOUNDS, STATUS_OK)).astype(jnp.int32)
+    fail0 = jnp.where(status0 != STATUS_OK, t0, jnp.full((batch,), jnp.nan, dtype))
+    (x, cs_final, status, t_fail), packed = jax.lax.scan(control_step, (x0, cs0, status0, fail0),
+                                                         jnp.arange(n_ctrl + 1, dtype=dtype))
+    final = from_rows(x)
+    if not record:
+        return Trajectory(None, None, None, None, status, t_fail, final, cs_final)
+    st, us, css = _unpack(packed, layout[-1], dtype, batched=True)
+    # row k of controls is what was applied from time k on; the last row what would follow
+    cat = lambda a, b: jnp.concatenate([a[:, None], b[:, :n_ctrl]], 1)
+    times = jnp.concatenate([t0[None], (t0 + jnp.arange(n_ctrl, dtype=dtype) * ctrl_dt) + ctrl_dt])
+    return Trajectory(jnp.broadcast_to(times, (batch, n_ctrl + 1)), jax.tree.map(cat, states, st), us,
+                      jax.tree.map(cat, cs0, css), status, t_fail, final, cs_final)
+
+
+@partial(jax.jit, static_argnames=("controller", "duration", "sim_dt", "ctrl_dt", "unroll"))
+def rollout(params: VehicleParams, env: Environment, state0: State, controller, inputs, duration: float,
+            sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, ctrl_state0=None, unroll: int = 1) -> Trajectory:
+    """Simulate one vehicle for ``duration`` seconds: RK4 at sim_dt, controller every ctrl_dt
+    (zero-order hold); ``run`` with a batch of one.
+
+    ``controller`` is a hashable object with ``init(inputs, state)`` and
+    ``__call__(inputs, ctrl_state, t, state) -> (ctrl_state, controls)``, and optionally
+    ``check_ctrl_dt(ctrl_dt)``, which raises ValueError (at trace time) for a rate it cannot run at.
+    ``ctrl_state0``: the controller's initial state (default ``controller.init``).
+    """
+    n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
+    check_controller_rate(controller, ctrl_dt)
+    state0 = complete_state(params, state0)
+    if ctrl_state0 is not None:
+        check_ctrl_state(controller, ctrl_state0, controller.init(inputs, state0))
+    t0 = jnp.asarray(t0, state0.position_e.dtype)
+    one = lambda tree: jax.tree.map(lambda a: jnp.asarray(a)[None], tree)
+    traj = run(params, env, one(state0), controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0, record=True,
+               unroll=unroll, ctrl_state0=None if ctrl_state0 is None else one(ctrl_state0))
+    return jax.tree.map(lambda a: a[0], traj)
+
+
+def to_dtype(tree, dtype):
+    """Cast the floating leaves of a pytree (params, environment, state) to dtype."""
+    return jax.tree.map(lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
