@@ -35,7 +35,7 @@ def compile_derivative(model: str, batch: int):
     import jax.numpy as jnp
 
     from zspuffin import load_vehicle, make_environment, make_state, zero_controls
-    from zspuffin.types import complete_state
+    from zspuffin.core.types import complete_state
 
     over = {"wing_aero.model": "potential", "servos.model": "ideal"} if model == "passive" else {}
     if model == "full-soa":

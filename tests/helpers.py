@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import copy
 
-from zspuffin import types
-from zspuffin.params import read_vehicle_toml, vehicle_from_dict
+from zspuffin.core import types
+from zspuffin.vehicle.loader import read_vehicle_toml, vehicle_from_dict
 
 
 def P(value, unit, source="estimate"):

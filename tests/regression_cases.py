@@ -13,8 +13,8 @@ OUT_FILE = Path(__file__).resolve().parent / "data" / "regression.npz"
 
 
 def run_cases() -> dict[str, np.ndarray]:
-    from zspuffin import reproduce as rp
-    from zspuffin.runner import run_scenario
+    from zspuffin.app import reproduce as rp
+    from zspuffin.app.runner import run_scenario
     from zspuffin.scenarios import shared_template
 
     arrays = {}

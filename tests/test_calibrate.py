@@ -2,9 +2,9 @@
 
 import pytest
 
-from zspuffin.calibrate import calibrate, load_targets, model_values
-from zspuffin.cli import main
-from zspuffin.params import VehicleFileError, default_vehicle_path, load_vehicle, read_vehicle_toml
+from zspuffin.app.calibrate import calibrate, load_targets, model_values
+from zspuffin.app.cli import main
+from zspuffin.vehicle.loader import VehicleFileError, default_vehicle_path, load_vehicle, read_vehicle_toml
 
 TARGETS = """
 [meta]
@@ -99,7 +99,7 @@ def test_calibrate_checks_its_outputs_first_and_a_missing_metric_is_named(tmp_pa
 
 # --------------------------------------------------------------------------- the shipped vehicle
 def test_shipped_vehicle_is_the_calibrated_one():
-    from zspuffin.calibrate import read_record
+    from zspuffin.app.calibrate import read_record
 
     record = read_record()
     assert record, "the shipped vehicle file has no calibration record"
@@ -121,7 +121,7 @@ def test_shipped_vehicle_is_the_calibrated_one():
 
 
 def test_shipped_vehicle_reproduces_both_calibration_figures_within_5_percent():
-    from zspuffin.runner import run_scenario
+    from zspuffin.app.runner import run_scenario
 
     targets, _ = load_targets()
     for t in targets:

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from zspuffin import cli
+from zspuffin.app import cli
 
 
 def test_scenarios_are_listed_with_descriptions(capsys):
@@ -73,7 +73,7 @@ def test_bad_input_gives_one_clear_message_and_exit_2(argv, needle, tmp_path, ca
 
 
 def _one_rotor_vehicle(tmp_path):
-    from zspuffin.params import default_vehicle_path
+    from zspuffin.vehicle.loader import default_vehicle_path
 
     lines, out, skip = default_vehicle_path().read_text().splitlines(), [], False
     for ln in lines:  # drop the [rotors.R2] section

@@ -13,10 +13,10 @@ from zspuffin.control.cpg import Gait, biases_from_phases, cpg_output, step_chan
 from zspuffin.control.gaits import (ControllerFileError, CPGController, CPGInputs, GaitSchedule, continuity_metrics,
                                     cpg_inputs, load_cpg_config, make_schedule, run_cpg)
 from zspuffin.environment import make_environment
-from zspuffin.params import load_vehicle
-from zspuffin.runner import ConfigError, run_scenario
+from zspuffin.vehicle.loader import load_vehicle
+from zspuffin.app.runner import ConfigError, run_scenario
 from zspuffin.sim import rollout
-from zspuffin.types import make_state, replace
+from zspuffin.core.types import make_state, replace
 
 CFG = load_cpg_config()
 C100 = CPGController(CFG.period_s)

@@ -16,9 +16,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zspuffin import cli, scenarios
+from zspuffin import scenarios
+from zspuffin.app import cli
 from zspuffin.control.firmware import HEADER_NAME, c_float, export_firmware, render_header, spec_from_scenario
-from zspuffin.params import VehicleFileError
+from zspuffin.vehicle.loader import VehicleFileError
 from zspuffin.control.gaits import CPGController, config_from_dict, cpg_inputs, load_cpg_config, run_cpg
 
 ROOT = Path(__file__).resolve().parents[1]

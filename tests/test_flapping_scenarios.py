@@ -2,7 +2,7 @@
 
 import pytest
 
-from zspuffin.runner import run_scenario
+from zspuffin.app.runner import run_scenario
 
 KEYS = {"mean_speed_mps", "pitch_range_deg", "roll_range_deg", "roll_mean_deg", "pitch_mean_deg"}
 

@@ -10,10 +10,10 @@ from zspuffin.control.flight import (HoverController, allocate, hover_inputs, lo
                                      throttle_for)
 from zspuffin.physics.vehicle import geometry_of
 from zspuffin.environment import make_environment
-from zspuffin.frames import cross
-from zspuffin.params import load_vehicle
+from zspuffin.core.frames import cross
+from zspuffin.vehicle.loader import load_vehicle
 from zspuffin.sim import rollout
-from zspuffin.types import make_state
+from zspuffin.core.types import make_state
 
 P = load_vehicle()
 CFG = load_flight_config()
@@ -80,10 +80,10 @@ def test_hover_holds_position_in_still_air_and_recovers_from_a_gust():
 
 
 def test_level_flight_holds_altitude_and_airspeed_after_a_disturbance():
-    from zspuffin import trim as trim_mod
+    from zspuffin.analysis import trim as trim_mod
     from zspuffin.control.flight import LevelController, level_inputs
-    from zspuffin.frames import euler_from_quat
-    from zspuffin.types import replace
+    from zspuffin.core.frames import euler_from_quat
+    from zspuffin.core.types import replace
 
     env = make_environment()
     inp = level_inputs(P, CFG, 24.0, altitude=51.0)
@@ -106,7 +106,7 @@ def test_level_flight_holds_altitude_and_airspeed_after_a_disturbance():
 
 
 def test_water_exit_from_floating_completes_into_stable_hover():
-    from zspuffin.runner import run_scenario
+    from zspuffin.app.runner import run_scenario
 
     r = run_scenario("water-exit")
     assert r.status == 0
@@ -120,7 +120,7 @@ def test_water_exit_from_floating_completes_into_stable_hover():
 
 def test_hover_level_hover_transitions_lose_under_2_m_and_end_in_stable_hover():
     from zspuffin.control.flight import TRANSITION_PHASES, TransitionController, transition_inputs
-    from zspuffin.frames import euler_from_quat
+    from zspuffin.core.frames import euler_from_quat
     from zspuffin.scenarios import _hover_state
 
     env = make_environment()

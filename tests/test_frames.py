@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from zspuffin import frames as F
+from zspuffin.core import frames as F
 
 rng = np.random.default_rng(7)
 ANGLES = [(rng.uniform(-1.4, 1.4), rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)) for _ in range(20)]

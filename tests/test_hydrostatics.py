@@ -9,10 +9,9 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from helpers import P, body_dict, box_item, load, make_state
 from zspuffin.physics.vehicle import immersion_of
-from zspuffin.environment import (make_environment, regular_wave, sphere_wetted_fraction, surface_elevation,
-                                  wetted_fraction)
-from zspuffin.frames import R_from_quat
-from zspuffin.types import zero_controls
+from zspuffin.environment import make_environment, regular_wave, surface_elevation
+from zspuffin.physics.wetted_share import sphere_wetted_fraction, wetted_fraction
+from zspuffin.core.frames import R_from_quat
 
 L, B, H = 0.4, 0.2, 0.1  # box hull, m
 RHO = 998.2
@@ -189,7 +188,7 @@ def _box_share_truncated_powers(x, w):
 
 
 def test_fast_box_fraction_equals_the_reference_and_inclusion_exclusion():
-    from zspuffin.environment import box_wetted_fraction3, box_wetted_fraction_fast
+    from zspuffin.physics.wetted_share import box_wetted_fraction3, box_wetted_fraction_fast
 
     rng = np.random.default_rng(3)
     n = 4000

@@ -10,10 +10,10 @@ import subprocess
 
 import pytest
 
-from zspuffin import cli
-from zspuffin import reproduce as rp
-from zspuffin.calibrate import load_targets
-from zspuffin.params import read_vehicle_toml
+from zspuffin.app import cli
+from zspuffin.app import reproduce as rp
+from zspuffin.app.calibrate import load_targets
+from zspuffin.vehicle.loader import read_vehicle_toml
 
 SHORT = ["cpg-transitions", "flapping-test1", "drop"]  # a figure each for Fig. 6 and Fig. 9, and a check
 DURATION = 1.0
@@ -105,7 +105,7 @@ def test_report_is_self_contained(short_run):
 
 
 def test_failed_scenario_keeps_the_others_and_cli_exits_3(tmp_path, monkeypatch, capsys):
-    from zspuffin import runner
+    from zspuffin.app import runner
 
     real = runner.run_scenario
 

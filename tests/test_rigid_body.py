@@ -11,7 +11,7 @@ from zspuffin.physics.fuselage import fuselage_wrench
 from zspuffin.physics.vehicle import added_mass_of, energy, entry_wrench_of, momentum_e, rigid_body_mass_matrix
 from zspuffin.environment import make_environment
 from zspuffin.sim import Hold, rollout
-from zspuffin.types import zero_controls
+from zspuffin.core.types import zero_controls
 
 RHO = 998.2
 G = 9.80665
@@ -105,7 +105,7 @@ def test_rigid_body_in_air_conserves_energy_and_angular_momentum():
     s = make_state([0, 0, 50.0], omega=(1.0, 2.0, 0.5), rotor_speed=())
     tr = rollout(p, env, s, Hold(), zero_controls(0), 100.0, 1e-3, 1e-1)
     J = np.asarray(p.inertia_b)
-    from zspuffin.frames import R_from_quat
+    from zspuffin.core.frames import R_from_quat
     ke = lambda st: 0.5 * np.asarray(st.omega_b) @ J @ np.asarray(st.omega_b)
     h = lambda st: np.asarray(R_from_quat(st.quat_be)) @ (J @ np.asarray(st.omega_b))
     assert abs(ke(tr.final_state) / ke(s) - 1) < 1e-9
@@ -126,7 +126,7 @@ def test_rk4_converges_at_fourth_order():
 
 
 def test_mass_matrix_is_symmetric_positive_definite_at_any_immersion():
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
     p = load_vehicle()
     env = make_environment()
     for z, eul in [(-1.0, (0, 0, 0)), (0.0, (0.3, 0.5, 0)), (0.01, (0, 1.2, 0)), (1.0, (0, 0, 0))]:
@@ -136,7 +136,7 @@ def test_mass_matrix_is_symmetric_positive_definite_at_any_immersion():
 
 
 def test_wing_added_mass_is_strip_theory_with_the_3d_factor():
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
     p = load_vehicle()
     w = p.wings
     expected = 0.9 * 1000.0 * np.pi * np.asarray(w.chord) ** 2 / 4 * np.asarray(w.span)
@@ -147,7 +147,7 @@ def test_wing_added_mass_is_strip_theory_with_the_3d_factor():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_fluid_force_drag_opposes_and_lift_is_perpendicular_for_any_alpha_beta(seed):
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
     p = load_vehicle()
     rng = np.random.default_rng(seed)
     for _ in range(50):
@@ -188,12 +188,11 @@ def test_entry_wrench_is_the_rate_of_added_mass_times_the_twist():
     # itself along the motion (sinking, every wetted share growing; no rotation, so the change of
     # the elements' vertical extents that the model leaves out is zero), an answer independent
     # of the entry stage's own rates.
-    from zspuffin.params import load_vehicle
-    from zspuffin.types import replace
+    from zspuffin.vehicle.loader import load_vehicle
+    from zspuffin.core.types import replace
 
     p, env = load_vehicle(), make_environment()
     w = jnp.array([0.0, 0.0, -0.7])  # m/s, sinking (inertial = body: level attitude)
-    rng = np.random.default_rng(1)
     for z in (0.02, 0.0, -0.01):  # the surface across the hull and the wings
         s = make_state([0, 0, z], (0.0, 0.0, 0.0), velocity=tuple(w))
         h = 1e-5

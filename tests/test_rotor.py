@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zspuffin import types
+from zspuffin.core import types
 import pytest
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
@@ -14,8 +14,8 @@ from zspuffin.components.rotor import propeller, static_table, steady_state
 from zspuffin.physics import state_derivative
 from zspuffin.physics.vehicle import rotor_outputs
 from zspuffin.environment import RHO_AIR, RHO_WATER_FRESH, make_environment
-from zspuffin.params import load_vehicle, read_vehicle_toml
-from zspuffin.types import Controls
+from zspuffin.vehicle.loader import load_vehicle, read_vehicle_toml
+from zspuffin.core.types import Controls
 
 P = load_vehicle()
 R1 = jax.tree.map(lambda x: x[:1], P.rotors)  # one rotor alone (the battery then feeds only it)
@@ -167,7 +167,7 @@ def test_hover_thrust_accelerates_the_vehicle_by_its_net_force():
 def test_cli_rotor_table(capsys, tmp_path):
     import json
 
-    from zspuffin import cli
+    from zspuffin.app import cli
 
     assert cli.main(["rotors", "--throttle", "1.0", "--json", str(tmp_path / "r.json")]) == 0
     out = capsys.readouterr().out

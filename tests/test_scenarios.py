@@ -7,11 +7,11 @@ from zspuffin.physics.immersion import full_volume
 import pytest
 
 from zspuffin.environment import make_environment
-from zspuffin.frames import euler_from_quat, quat_from_euler, quat_mul
-from zspuffin.params import load_vehicle
-from zspuffin.runner import run_scenario
+from zspuffin.core.frames import euler_from_quat, quat_from_euler, quat_mul
+from zspuffin.vehicle.loader import load_vehicle
+from zspuffin.app.runner import run_scenario
 from zspuffin.sim import Hold, rollout
-from zspuffin.types import zero_controls
+from zspuffin.core.types import zero_controls
 
 RHO = 998.2
 

@@ -15,9 +15,9 @@ from zspuffin.control.sensors import (Sensed, SensorFileError, estimate_state, e
                                       load_sensors, noise_free, sensed_inputs, sensor_init, sensor_step,
                                       sensors_from_dict, specific_force, default_sensor_path)
 from zspuffin.environment import make_environment, regular_wave, surface_elevation
-from zspuffin.frames import R_from_quat, R_zxy, quat_from_euler
+from zspuffin.core.frames import R_from_quat, R_zxy, quat_from_euler
 from zspuffin.sim import Hold, to_dtype
-from zspuffin.types import Controls, make_state, replace
+from zspuffin.core.types import Controls, make_state, replace
 
 SP = load_sensors()
 SP0 = noise_free(SP)
@@ -371,7 +371,7 @@ def test_sensed_true_hands_over_the_true_state_and_sensed_the_estimate():
 
 
 def test_sensed_runs_inside_the_rollout():
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
     from zspuffin.sim import rollout
 
     p = load_vehicle()
@@ -441,7 +441,7 @@ def test_water_exit_on_the_sensed_state_completes_into_hover():
     # height 2.00 m (true state 1.96 m); seeds 1-3 also reach it (3.9-5.9 s). Bounds: vertical within
     # the 8 s run; the height within 0.5 m, about three times the barometer's offset (1.2 Pa, 0.1 m)
     # plus its walk over 8 s (0.12 m)
-    from zspuffin.runner import run_scenario
+    from zspuffin.app.runner import run_scenario
 
     true = run_scenario("water-exit").metrics
     r = run_scenario("water-exit", overrides=["sim.state=sensed"])

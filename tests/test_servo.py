@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from zspuffin.components.servo import servo_derivative
-from zspuffin.params import load_vehicle
+from zspuffin.vehicle.loader import load_vehicle
 from zspuffin.sim import rk4_step
-from zspuffin.types import Servos
+from zspuffin.core.types import Servos
 
 S = jax.tree.map(lambda x: x[:1], load_vehicle().servos)  # the W1 servo
 

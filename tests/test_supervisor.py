@@ -9,8 +9,8 @@ import pytest
 from zspuffin.control.flight import exit_inputs, load_flight_config
 from zspuffin.control.supervisor import MODES, Supervisor, mode_log, supervisor_inputs
 from zspuffin.environment import make_environment
-from zspuffin.params import load_vehicle
-from zspuffin.runner import run_scenario
+from zspuffin.vehicle.loader import load_vehicle
+from zspuffin.app.runner import run_scenario
 from zspuffin.scenarios import _exit_state
 from zspuffin.sim import rollout
 
@@ -104,7 +104,7 @@ def test_a_head_wind_does_not_hold_the_pitch_over_short_of_level_flight():
 
 
 def test_state_source_switch_runs_the_controller_on_the_sensed_estimate():
-    from zspuffin.runner import ConfigError
+    from zspuffin.app.runner import ConfigError
 
     r = run_scenario("drop", duration=0.3, overrides=["sim.state=sensed", "sim.sensor_seed=3"])
     assert r.status == 0 and r.settings["state_source"] == "sensed"
@@ -167,7 +167,7 @@ def test_controllers_or_inputs_unlike_the_shared_structure_are_not_shared():
     from zspuffin.control.supervisor import can_supervise, supervised
     from zspuffin.scenarios import CPG, CPG_TRANSITIONS, shared_template
     from zspuffin.sim import Hold
-    from zspuffin.types import zero_controls
+    from zspuffin.core.types import zero_controls
 
     template = shared_template(load_vehicle())
     held = supervised(Hold(), zero_controls(), template)  # zero controls held: the floating mode

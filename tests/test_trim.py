@@ -6,13 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zspuffin.cli import main, parse_speeds
+from zspuffin.app.cli import main, parse_speeds
 from zspuffin.environment import make_environment
-from zspuffin.frames import euler_from_quat
-from zspuffin.params import load_vehicle
+from zspuffin.core.frames import euler_from_quat
+from zspuffin.vehicle.loader import load_vehicle
 from zspuffin.sim import Hold, rollout
-from zspuffin.trim import _fixed_point, _trim_state, trim_sweep
-from zspuffin.types import replace
+from zspuffin.analysis.trim import _fixed_point, _trim_state, trim_sweep
+from zspuffin.core.types import replace
 
 P = load_vehicle()
 

@@ -11,8 +11,8 @@ from zspuffin.control.gaits import ControllerFileError
 from zspuffin.control.vectored import (CommandProfile, load_vectored_config, make_profile, mix, sanitize_command,
                                        vectored_config_from_dict)
 from zspuffin.physics.vehicle import geometry_of
-from zspuffin.params import load_vehicle
-from zspuffin.runner import run_scenario
+from zspuffin.vehicle.loader import load_vehicle
+from zspuffin.app.runner import run_scenario
 
 CFG = load_vectored_config()
 M = CFG.mixer()

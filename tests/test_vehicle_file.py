@@ -7,16 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zspuffin import cli
+from zspuffin.app import cli
 from zspuffin.physics.immersion import full_volume
-from zspuffin.params import (
+from zspuffin.vehicle.loader import (
     SOURCES,
     VehicleFileError,
     default_vehicle_path,
     load_vehicle,
     read_vehicle_toml,
-    spheroid_k_factors,
 )
+from zspuffin.vehicle.hull import spheroid_k_factors
 
 RAW = read_vehicle_toml()
 
@@ -192,7 +192,7 @@ def test_syntax_error_and_missing_file(tmp_path):
 
 def test_cli_process_exits_2_on_a_broken_file(tmp_path):
     path = _write(tmp_path, _mutate(BROKEN["negative mass"][0]))
-    r = subprocess.run([sys.executable, "-m", "zspuffin.cli", "run", "drop", "--vehicle", str(path), "--quiet",
+    r = subprocess.run([sys.executable, "-m", "zspuffin.app.cli", "run", "drop", "--vehicle", str(path), "--quiet",
                         "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2
     assert "mass.battery.mass" in r.stderr and "Traceback" not in r.stderr

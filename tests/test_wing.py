@@ -12,7 +12,7 @@ from helpers import P, body_dict, box_item, load
 from zspuffin.physics.vehicle import wing_loads
 from zspuffin.sim import rk4_step
 from zspuffin.environment import make_environment
-from zspuffin.types import Controls, make_state
+from zspuffin.core.types import Controls, make_state
 
 RHO = 998.2
 
@@ -192,7 +192,7 @@ def harmonics(t, x, omega, n=5):
 
 @pytest.fixture(scope="module")
 def puffin_in_water():
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
     return load_vehicle(), make_environment()
 
 
@@ -258,7 +258,7 @@ def test_servo_tracks_within_its_limits_and_loses_amplitude_and_lags_beyond_them
 
 
 def test_potential_flow_flapping_makes_no_mean_force_and_the_paper_model_adds_its_thrust():
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
     env = make_environment()
     # potential flow: the fluid impulse is periodic, so its mean rate (the mean force) is zero
     pot = load_vehicle(overrides={"wing_aero.model": "potential", "added_mass.flat_plate_normal_drag": 0.0,
@@ -280,7 +280,7 @@ def test_potential_flow_flapping_makes_no_mean_force_and_the_paper_model_adds_it
 
 def test_derivative_has_finite_gradients_at_rest():
     # linearising at rest (hover, floating) must not meet 0/0 in the strips' angles and speeds
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
     from zspuffin.physics import state_derivative
     p = load_vehicle()
     u = Controls(wing_angle_rad=jnp.zeros(3), throttle=jnp.zeros(2))
@@ -310,7 +310,7 @@ def test_carry_through_joins_the_wing_roots_across_the_fuselage():
     their bound vortices to y = 0, so a symmetric root load induces what one horseshoe spanning
     both root strips does (Biot-Savart superposition, the legs at y = 0 cancel); nothing else
     changes, and a wing that crosses the plane of symmetry has no root to join."""
-    from zspuffin.params import free_root_edges, lifting_line_matrix
+    from zspuffin.vehicle.wings import free_root_edges, lifting_line_matrix
 
     left, right = _strips([-0.3, -0.2, -0.1, -0.05]), _strips([0.05, 0.1, 0.2, 0.3])
     tail = _strips([-0.1, -0.03, 0.03, 0.1], chord=0.06, x=-0.3)
@@ -334,7 +334,7 @@ def test_carried_through_wing_sends_downwash_onto_every_tail_strip():
     vortices (y = +-0.045 m) put upwash on the tail's middle strips for an even load on the
     wings; carried through (the shipped "lifting-line-carry-through"), the whole tail sees
     downwash."""
-    from zspuffin.params import load_vehicle
+    from zspuffin.vehicle.loader import load_vehicle
 
     p = load_vehicle(overrides={"wing_aero.downwash": "lifting-line"})
     pc = load_vehicle()

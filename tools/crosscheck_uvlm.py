@@ -215,8 +215,8 @@ def run_ours(case: Case, polar, downwash, periods=6, steps_per_period=400):
     from zspuffin.dynamics import wing_loads
     from zspuffin.sim import rk4_step
     from zspuffin.environment import make_environment
-    from zspuffin.params import vehicle_from_dict
-    from zspuffin.types import make_state
+    from zspuffin.vehicle.loader import vehicle_from_dict
+    from zspuffin.core.types import make_state
 
     p = vehicle_from_dict(strip_vehicle(case, polar, downwash), "<crosscheck>")
     env = make_environment(current_e=(-case.U, 0.0, 0.0), rho_water=case.rho)

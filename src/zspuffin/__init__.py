@@ -10,10 +10,10 @@ from .config import configure  # noqa: E402
 from .control.gaits import ControllerFileError, CPGController, cpg_inputs, load_cpg_config, run_cpg  # noqa: E402
 from .control.vectored import VectoredController, load_vectored_config, vectored_inputs  # noqa: E402
 from .environment import jonswap_sea, make_environment, regular_wave  # noqa: E402
-from .frames import euler_from_quat, quat_from_euler  # noqa: E402
-from .params import VehicleFileError, load_vehicle  # noqa: E402
+from .core.frames import euler_from_quat, quat_from_euler  # noqa: E402
+from .vehicle.loader import VehicleFileError, load_vehicle  # noqa: E402
 from .sim import Hold, Trajectory, rollout, rollout_batch  # noqa: E402
-from .types import Controls, Environment, State, VehicleParams, make_state, zero_controls  # noqa: E402
+from .core.types import Controls, Environment, State, VehicleParams, make_state, zero_controls  # noqa: E402
 
 __all__ = [
     "CPGController", "ControllerFileError", "Controls", "Environment", "Hold", "State", "Trajectory", "configure",

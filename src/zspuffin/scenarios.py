@@ -18,9 +18,9 @@ from .control.flight import (WaterExitController, check_two_rotors, exit_inputs,
 from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_inputs
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
 from .physics.vehicle import immersion_of
-from .frames import attitude_of
+from .core.frames import attitude_of
 from .sim import Hold
-from .types import Controls, Environment, State, VehicleParams, make_state, zero_controls
+from .core.types import Controls, Environment, State, VehicleParams, make_state, zero_controls
 
 SETTLE_SPEED = 0.01  # m/s: below this (and SETTLE_RATE) the vehicle counts as at rest
 SETTLE_RATE = np.radians(1.0)  # rad/s

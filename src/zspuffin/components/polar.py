@@ -14,7 +14,7 @@ from importlib import resources
 import jax.numpy as jnp
 import numpy as np
 
-from ..types import Polar
+from ..core.types import Polar
 
 __all__ = ["Polar", "load_polar", "polar_coefficients", "thin_airfoil_polar"]
 

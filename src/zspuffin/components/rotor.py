@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from ..core.integrators import rk4_step
-from ..types import Battery, Rotors
+from ..core.types import Battery, Rotors
 
 SIGN_SCALE = 1.0  # rad/s: width of the smooth sign of the no-load friction
 

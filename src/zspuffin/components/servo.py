@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..types import Servos
+from ..core.types import Servos
 
 
 def servo_torque(s: Servos, angle, rate, command):

@@ -42,7 +42,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ..types import WingAero
+from ..core.types import WingAero
 from .polar import polar_coefficients
 
 EPS_SPEED = 1e-6  # m/s, regularises the direction of a zero relative velocity

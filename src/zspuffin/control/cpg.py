@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.integrators import rk4_step
-from ..types import pytree, replace
+from ..core.types import pytree, replace
 
 TWO_PI = 2.0 * math.pi
 TWO_PI_TAIL = 2.4492935982947064e-16  # 2 pi - float64(2 pi)

@@ -73,7 +73,7 @@ def spec_from_gaits(config: CPGConfig, gaits: list[str] | None = None) -> Firmwa
 def spec_from_scenario(name: str) -> FirmwareSpec:
     """The CPG gains, gaits and gait schedule of a scenario's controller inputs."""
     from .. import scenarios
-    from ..params import load_vehicle
+    from ..vehicle.loader import load_vehicle
 
     if name not in scenarios.SCENARIOS:
         raise ExportError(f"unknown scenario {name!r}; known: {', '.join(scenarios.SCENARIOS)}")

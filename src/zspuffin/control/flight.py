@@ -40,10 +40,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..frames import R_from_quat, cross, matvec
+from ..core.frames import R_from_quat, cross, matvec
 from ..physics import state_derivative
-from ..params import _Section, check_meta, read_toml, reraise_as
-from ..types import Controls, VehicleParams, pytree
+from ..vehicle.loader import _Section, check_meta, read_toml, reraise_as
+from ..core.types import Controls, VehicleParams, pytree
 from .gaits import ControllerFileError
 
 SCALES = np.linspace(1.0, 0.0, 11)  # moment scalings tried by the allocation, largest first
@@ -384,7 +384,7 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
     commanded body moment M maps to wing-angle changes B^T (B B^T + damping I)^-1 J^-1 M.
     ``allocation`` (the vehicle's :func:`make_allocation`) is made here when not given.
     """
-    from .. import trim as trim_mod
+    from ..analysis import trim as trim_mod
     from ..environment import make_environment
 
     env = make_environment() if env is None else env
@@ -422,7 +422,7 @@ def _wing_response(pi, env, speed, x):
     of ``speed`` (ideal servos ``pi``), by central differences of the settled derivative (the
     trim's own compiled function, called six times: a forward-mode Jacobian through the fixed
     point's Newton iterations took several times longer to compile)."""
-    from ..trim import settled_derivative_host
+    from ..analysis.trim import settled_derivative_host
 
     h = WING_RESPONSE_STEP
     x = np.asarray(x, float)
@@ -455,7 +455,7 @@ class LevelController:
         return LevelState(jnp.zeros((), state.velocity_b.dtype))
 
     def __call__(self, inp: LevelInputs, cs: LevelState, t, state):
-        from ..frames import euler_from_quat, quat_from_euler
+        from ..core.frames import euler_from_quat, quat_from_euler
 
         k = inp.gains
         R = R_from_quat(state.quat_be)
@@ -627,7 +627,7 @@ def _pitch_acc_grid(pq: VehicleParams, env, speed, alphas, w3s):
     """q' (rad/s^2) of steady flight at ``speed`` at each (angle of attack, W3 angle): rotors
     off, W1 and W2 untilted (``pq``: ideal servos, quasi-steady wings). One point after the
     other (``lax.map``): this compiles in about 60% of the time of a vmapped grid."""
-    from .. import trim as trim_mod
+    from ..analysis import trim as trim_mod
 
     n = pq.rotors.diameter.shape[0]
 
@@ -733,7 +733,7 @@ class TransitionController:
     def _pitch_ramp(self, inputs: TransitionInputs, cs: TransitionState, state, nose_up_d, observed):
         """Controls of a pitch ramp to ``nose_up_d``; the wings' share of the weight from the
         speed (``observed`` False) or from the observer (True)."""
-        from ..frames import quat_from_euler
+        from ..core.frames import quat_from_euler
 
         g = inputs.hover.gains
         R = R_from_quat(state.quat_be)

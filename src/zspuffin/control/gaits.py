@@ -22,8 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..params import VehicleFileError, _Section, check_meta, read_toml, reraise_as
-from ..types import Controls, pytree, replace
+from ..vehicle.loader import VehicleFileError, _Section, check_meta, read_toml, reraise_as
+from ..core.types import Controls, pytree, replace
 from .cpg import (CPGParams, CPGState, Gait, biases_from_phases, cpg_init, cpg_output, cpg_step,
                   step_change_bounds)
 

@@ -27,9 +27,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..environment import surface_elevation
-from ..frames import R_from_quat, cross, matTvec, matvec, quat_derivative, quat_normalize
-from ..params import VehicleFileError, _Section, check_meta, read_toml, reraise_as
-from ..types import Environment, State, pytree, replace
+from ..core.frames import R_from_quat, cross, matTvec, matvec, quat_derivative, quat_normalize
+from ..vehicle.loader import VehicleFileError, _Section, check_meta, read_toml, reraise_as
+from ..core.types import Environment, State, pytree, replace
 
 SAMPLE_TOLERANCE = 1e-3  # of a sample period: a call this early still takes the sample
 SENSORS = ("gyro", "accelerometer", "depth", "gps", "airspeed", "baro")  # order of SensorState.last_sample
@@ -201,7 +201,7 @@ def _hold(take, new, old):
 def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env: Environment, t):
     """Sample the sensors at time t; returns (new sensor state, the held measurements).
 
-    ``accel`` is either the state's derivative (a :class:`~zspuffin.types.State`, see
+    ``accel`` is either the state's derivative (a :class:`~zspuffin.core.types.State`, see
     :func:`specific_force`) or the specific force f_b (3,) itself. The IMU sits at the CG.
     """
     dtype = params.gyro_rate.dtype

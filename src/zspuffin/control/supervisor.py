@@ -34,9 +34,9 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ..frames import R_from_quat
+from ..core.frames import R_from_quat
 from ..sim import Hold, check_controller_rate
-from ..types import Controls, pytree
+from ..core.types import Controls, pytree
 from .flight import (HOVER_AGAIN, LEVEL_PHASE, PITCH_OVER, ExitInputs, ExitState, HoverController,
                      HoverState, TransitionController, WaterExitController, jax_tree_where)
 

@@ -25,8 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..params import _Section, check_meta, read_toml, reraise_as
-from ..types import Controls, pytree
+from ..vehicle.loader import _Section, check_meta, read_toml, reraise_as
+from ..core.types import Controls, pytree
 from .gaits import ControllerFileError
 
 COMMANDS = ("throttle", "pitch", "yaw", "roll")  # order of a pilot command vector

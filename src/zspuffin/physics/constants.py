@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.rows import TRIL
-from ..types import VehicleParams, pytree
+from ..core.types import VehicleParams, pytree
 from .immersion import full_volume
 from .rigid_body import rigid_body_mass_matrix
 

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 from ..core.linalg import solve_mass_blocks, solve_spd_ldl
 from ..core.rows import body_rows, rotation_rows
-from ..types import Environment, State, VehicleParams, complete_state, pytree
+from ..core.types import Environment, State, VehicleParams, complete_state, pytree
 from . import added_mass as am
 from . import environment_flow
 from .constants import VehicleConstants, vehicle_constants

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..types import VehicleParams
+from ..core.types import VehicleParams
 
 EPS_SPEED = 1e-6  # m/s, regularises directions of zero relative velocity
 

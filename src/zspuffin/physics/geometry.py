@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from ..core.rows import pick
-from ..types import pytree
+from ..core.types import pytree
 from .constants import VehicleConstants
 
 

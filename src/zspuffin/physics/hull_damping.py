@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..types import VehicleParams
+from ..core.types import VehicleParams
 
 
 def hull_damping(p: VehicleParams, fbar, nu_r):

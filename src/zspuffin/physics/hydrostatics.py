@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 from ..core.rows import cross_rows
-from ..types import Environment, VehicleParams
+from ..core.types import Environment, VehicleParams
 
 
 def gravity_and_buoyancy(p: VehicleParams, env: Environment, R, im):

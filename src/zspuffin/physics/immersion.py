@@ -12,8 +12,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .. import environment as envm
+from . import wetted_share as ws
 from ..core.rows import dot_rows, lead_sum
-from ..types import Environment, VehicleParams, pytree
+from ..core.types import Environment, VehicleParams, pytree
 
 
 @pytree
@@ -38,9 +39,9 @@ def box_fraction(p: VehicleParams, z, eta, w0, w1, w2):
     with respect to the surface height (1/m)."""
     if p.cell_model == "linear":
         extent = w0 + w1 + w2
-        f = envm.wetted_fraction(z, eta, extent)
+        f = ws.wetted_fraction(z, eta, extent)
         return f, jnp.where((f > 0) & (f < 1), 1.0 / extent, 0.0)
-    return envm.box_wetted_fraction_fast(z, eta, w0, w1, w2)
+    return ws.box_wetted_fraction_fast(z, eta, w0, w1, w2)
 
 
 def surface_over(env: Environment, pos, R, c, z, t):
@@ -62,7 +63,7 @@ def ellipsoid_caps(env: Environment, ell_c, ell_semi, pos, R, t):
     eta_e = surface_over(env, pos, tuple(tuple(c[None] for c in row) for row in R), ell_c, z_e, t)
     ge = ell_semi * jnp.stack(ez)
     ell = jnp.sqrt(ge[0] * ge[0] + ge[1] * ge[1] + ge[2] * ge[2])
-    f_e, depth, dfrac = envm.ball_cap((eta_e - z_e) / ell)
+    f_e, depth, dfrac = ws.ball_cap((eta_e - z_e) / ell)
     return f_e, ell_c - ell_semi * (ge / ell[None]) * depth[None], dfrac / ell
 
 

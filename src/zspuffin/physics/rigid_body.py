@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..core.rows import cross_rows
-from ..types import VehicleParams
+from ..core.types import VehicleParams
 
 
 def rigid_body_mass_matrix(p: VehicleParams):

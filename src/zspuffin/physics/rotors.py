@@ -14,8 +14,9 @@ import jax
 from .. import environment as envm
 from ..components.rotor import rotor_speed_derivative
 from ..core.rows import cross_rows, dot_rows
-from ..types import pytree
+from ..core.types import pytree
 from .immersion import surface_over
+from .wetted_share import sphere_wetted_fraction
 
 
 @pytree
@@ -34,7 +35,7 @@ def rotor_loads(p, env, k, g, throttle, rotor_speed, pos, R, v, om, cur, wnd, t,
     rotors = jax.tree.map(col, p.rotors)  # constants along the batch
     hub, axis = g.hub, g.rotor_axis
     z_hub = pos[2] + dot_rows(hub, R[2])
-    f_hub = envm.sphere_wetted_fraction(z_hub, surface_over(env, pos, R, hub, z_hub, t), rotors.diameter / 2)
+    f_hub = sphere_wetted_fraction(z_hub, surface_over(env, pos, R, hub, z_hub, t), rotors.diameter / 2)
     wx = tuple(c[None] for c in om)
     spin_hub = cross_rows(wx, hub)
     v_hub = [v[i][None] + spin_hub[i] - (wnd[i][None] + f_hub * (cur[i] - wnd[i])[None]) for i in range(3)]

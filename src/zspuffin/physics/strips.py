@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from .. import environment as envm
 from ..components.wing import lag_circulation, paper_averaged_thrust, section_loads
 from ..core.rows import cross_rows, dot_rows, lead_sum
-from ..types import pytree
+from ..core.types import pytree
 
 
 @pytree

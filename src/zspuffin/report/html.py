@@ -42,8 +42,8 @@ FIGURE_CAPTIONS = {
 
 
 def _fmt(v) -> str:
-    """The printed table's value (zspuffin.reproduce.fmt), escaped; an en dash for none."""
-    from ..reproduce import fmt
+    """The printed table's value (zspuffin.app.reproduce.fmt), escaped; an en dash for none."""
+    from ..app.reproduce import fmt
 
     return "&ndash;" if v is None else escape(fmt(v))
 

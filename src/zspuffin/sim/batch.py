@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec as P
 
-from ..types import Environment, State, VehicleParams, complete_state, replace
+from ..core.types import Environment, State, VehicleParams, complete_state, replace
 from .engine import Trajectory, check_controller_rate, rollout, run, steps_for
 
 # a chunk's RK4 loop must stay under XLA:CPU's single-function threshold (config.XLA_CPU_BACKEND_OPTIONS,

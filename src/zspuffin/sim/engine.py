@@ -21,7 +21,7 @@ from ..core.integrators import rk4_step
 from ..core.rows import REDUCE_ROWS
 from ..physics.constants import vehicle_constants
 from ..physics.derivative import HELD_SERVO_MODELS, derivative, from_rows, hold, to_rows
-from ..types import Controls, Environment, State, VehicleParams, complete_state, pytree
+from ..core.types import Controls, Environment, State, VehicleParams, complete_state, pytree
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1

@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .config import configure
+from ..config import configure
 
 EXIT_BAD_INPUT = 2
 EXIT_RUN_FAILED = 3
@@ -81,7 +81,7 @@ def _parser():
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     configure()  # float64, the compilation cache and zspuffin's XLA:CPU settings (zspuffin.config)
-    from . import scenarios
+    from .. import scenarios
 
     if args.command == "scenarios":
         width = max(len(n) for n in scenarios.SCENARIOS)
@@ -90,7 +90,7 @@ def main(argv=None) -> int:
         return 0
 
     from .output import write_outputs
-    from .params import VehicleFileError
+    from ..vehicle.loader import VehicleFileError
     from .runner import ConfigError, run_scenario, status_message
 
     if args.command == "rotors":
@@ -173,9 +173,9 @@ def writable_file(path: Path) -> str | None:
 def _rotors(args) -> int:
     import json
 
-    from .components.rotor import static_table
-    from .environment import RHO_AIR, RHO_WATER_FRESH
-    from .params import VehicleFileError, load_vehicle, parse_override
+    from ..components.rotor import static_table
+    from ..environment import RHO_AIR, RHO_WATER_FRESH
+    from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
 
     throttles = args.throttle or [0.1, 0.25, 0.5, 0.75, 1.0]
     bad = [t for t in throttles if not 0.0 <= t <= 1.0]
@@ -234,8 +234,8 @@ def parse_speeds(text: str) -> list[float]:
 def _trim(args) -> int:
     import json
 
-    from .params import VehicleFileError, load_vehicle, parse_override
-    from .trim import trim_sweep
+    from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
+    from ..analysis.trim import trim_sweep
 
     try:
         speeds = parse_speeds(args.speeds)
@@ -271,7 +271,7 @@ def _calibrate(args) -> int:
     import json
 
     from .calibrate import CalibrationError, calibrate, default_targets_path, load_targets, start_values
-    from .params import VehicleFileError, load_vehicle
+    from ..vehicle.loader import VehicleFileError, load_vehicle
     from .runner import ConfigError
 
     if args.max_evals < 1:
@@ -336,8 +336,8 @@ def _reproduce(args) -> int:
     return 0
 
 def _export_firmware(args) -> int:
-    from .control.firmware import ExportError, export_firmware
-    from .params import VehicleFileError
+    from ..control.firmware import ExportError, export_firmware
+    from ..vehicle.loader import VehicleFileError
 
     words = ["zspuffin export-firmware"] + ([f"--scenario {args.scenario}"] if args.scenario else []) + \
         [f"--gait {g}" for g in args.gait or []] + ([f"--controller {args.controller}"] if args.controller else [])

@@ -20,9 +20,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .environment import make_environment
-from .physics import state_derivative
-from .types import Controls, Environment, VehicleParams, complete_state, make_state, replace
+from ..environment import make_environment
+from ..physics import state_derivative
+from ..core.types import Controls, Environment, VehicleParams, complete_state, make_state, replace
 
 BOUNDS = (np.array([math.radians(-10.0), 0.0, -0.6, 0.0]), np.array([math.radians(30.0), 1.0, 0.6, 5000.0]))
 TOLERANCE = 1e-6  # residual norm (m/s^2, rad/s^2 and rotor rad/s^2 / 1000) counted as trimmed

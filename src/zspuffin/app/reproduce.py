@@ -1,7 +1,7 @@
 """``zspuffin reproduce``: the paper's experiments in one process, results.json, figures, report.
 
 Runs every experiment scenario of the paper (issue 5) and a few physical checks, each written to
-``DIR/NAME/`` by :func:`zspuffin.output.write_outputs`; a level-flight trim sweep; the figures
+``DIR/NAME/`` by :func:`zspuffin.app.output.write_outputs`; a level-flight trim sweep; the figures
 in the style of the paper's Fig. 6 (CPG oscillator outputs) and Fig. 9 (attitude of the four
 flapping tests) in ``DIR/figures/``; ``DIR/results.json`` and a self-contained
 ``DIR/report.html``. A scenario that fails (diverges, raises) is recorded with its status and
@@ -117,7 +117,7 @@ class ReproduceError(ValueError):
 
 
 def default_scenarios() -> list[str]:
-    from .scenarios import SCENARIOS
+    from ..scenarios import SCENARIOS
 
     names = list(EXPERIMENTS) + ([BLUEPRINT] if BLUEPRINT in SCENARIOS else []) + list(CHECKS)
     return [n for n in names if n in SCENARIOS]
@@ -177,7 +177,7 @@ def _walk(raw: dict, path: str):
 
 def calibration_section(vehicle, targets, parameters, experiments: dict, duration) -> dict:
     """What the vehicle file records of its calibration, with this run's values of the targets."""
-    from .params import default_vehicle_path, read_vehicle_toml
+    from ..vehicle.loader import default_vehicle_path, read_vehicle_toml
 
     raw = read_vehicle_toml(vehicle)
     record = {k[len("record_"):]: v for k, v in (raw.get("calibration") or {}).items() if k.startswith("record_")}
@@ -212,7 +212,7 @@ def calibration_section(vehicle, targets, parameters, experiments: dict, duratio
 
 def _attitude_series(res) -> dict:
     """Pitch and roll (ZXY, deg) and yaw rate about the vertical (deg/s) of a run, for Fig. 9."""
-    from .frames import attitude_of
+    from ..core.frames import attitude_of
 
     eul, R = attitude_of(np.asarray(res.states.quat_be))
     eul = np.degrees(eul)
@@ -317,9 +317,9 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     out = check_out_dir(out)
     from .calibrate import default_targets_path, load_targets
     from .output import _clean, write_outputs
-    from .params import VehicleFileError, load_vehicle
+    from ..vehicle.loader import VehicleFileError, load_vehicle
     from .runner import ConfigError, run_scenario, status_message
-    from .scenarios import CPG_TRANSITIONS, FLAPPING_STEADY_FROM_S, SCENARIOS, shared_template
+    from ..scenarios import CPG_TRANSITIONS, FLAPPING_STEADY_FROM_S, SCENARIOS, shared_template
 
     names = default_scenarios() if scenarios is None else list(scenarios)
     trim_speeds = TRIM_SPEEDS if trim_speeds is None else tuple(float(v) for v in trim_speeds)
@@ -402,7 +402,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
         t0 = time.perf_counter()
         if trim_speeds:
             try:
-                from .trim import trim_sweep
+                from ..analysis.trim import trim_sweep
 
                 trim_box["rows"] = [{k: v for k, v in r.items() if k != "x"}
                                     for r in trim_sweep(params, list(trim_speeds))]
@@ -487,7 +487,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     bar.set_description_str("report")
     t0 = time.perf_counter()
     try:
-        from .report.html import write_report
+        from ..report.html import write_report
 
         results["run"]["timing"]["total_s"] = time.perf_counter() - t_start  # so far; rewritten below
         write_report(out / "report.html", results, out)
@@ -506,8 +506,8 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
 def _figures(fig_dir: Path, cpg_series, swim_series, steady_from_s, problems, say, mission=None) -> dict:
     """The paper-style figures (and the blueprint mission's); returns {key: path relative to the
     output folder}."""
-    from .control.supervisor import MODES
-    from .report.plots import plot_cpg_outputs, plot_mission, plot_swimming_attitude
+    from ..control.supervisor import MODES
+    from ..report.plots import plot_cpg_outputs, plot_mission, plot_swimming_attitude
 
     made = {}
     jobs = []

@@ -16,11 +16,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import environment as envm
-from . import scenarios as scen
-from .params import VehicleFileError, load_vehicle, parse_override
-from .sim import STATUS_MESSAGES, STATUS_OK, check_controller_rate, rollout, steps_for, to_dtype
-from .types import Environment, complete_state
+from .. import environment as envm
+from .. import scenarios as scen
+from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
+from ..sim import STATUS_MESSAGES, STATUS_OK, check_controller_rate, rollout, steps_for, to_dtype
+from ..core.types import Environment, complete_state
 
 
 class ConfigError(ValueError):
@@ -207,7 +207,7 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         controller, inner_inputs = sc.controller, sc.inputs(params)
         inputs = inner_inputs
         if sensed:  # the controller sees the sensors' estimate (control/sensors.py), not the true state
-            from .control.sensors import Sensed, load_sensors, sensed_inputs
+            from ..control.sensors import Sensed, load_sensors, sensed_inputs
 
             controller = Sensed(controller, "sensed")
             inputs = sensed_inputs(inner_inputs, load_sensors(vehicle=params), env, sim_set.get("sensor_seed", 0))
@@ -225,7 +225,7 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
     own_inputs = inputs.inner if sensed else inputs  # what the scenario's report reads
     own = None  # with a shared structure: the scenario's controller states out of the supervisor's
     if shared is not None and not sensed:
-        from .control.supervisor import Supervisor, can_supervise, supervised
+        from ..control.supervisor import Supervisor, can_supervise, supervised
 
         template = None
         if can_supervise(controller, ctrl_dt):

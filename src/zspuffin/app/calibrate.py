@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import (
+from ..vehicle.loader import (
     VehicleFileError,
     _Section,
     check_meta,
@@ -70,7 +70,7 @@ def load_targets(path: str | Path | None = None) -> tuple[list[Target], list[Par
 
 
 def _targets_from_dict(raw, file):
-    from .scenarios import SCENARIOS
+    from ..scenarios import SCENARIOS
 
     top = _Section(file, "", raw)
     check_meta(top)
@@ -129,7 +129,7 @@ def model_values(targets, params, x, vehicle=None, file: str = "<targets>", fail
 def start_values(params, vehicle=None, file: str = "<targets>") -> list[float]:
     """The parameters' values in the vehicle file; a path that is not a real-valued parameter of
     that file is a CalibrationFileError naming ``parameters.<name>.path``."""
-    from .params import load_vehicle, parse_override
+    from ..vehicle.loader import load_vehicle, parse_override
 
     raw = read_vehicle_toml(vehicle)
     x0 = []
