@@ -18,7 +18,7 @@ import pytest
 
 from zspuffin import scenarios
 from zspuffin.app import cli
-from zspuffin.control.firmware import HEADER_NAME, c_float, export_firmware, render_header, spec_from_scenario
+from zspuffin.app.firmware import HEADER_NAME, c_float, export_firmware, render_header, spec_from_scenario
 from zspuffin.vehicle.loader import VehicleFileError
 from zspuffin.control.gaits import CPGController, config_from_dict, cpg_inputs, load_cpg_config, run_cpg
 
@@ -142,7 +142,7 @@ def test_exported_header_compiles_and_reproduces_the_gait_it_came_from(lib, tmp_
 
 def test_the_esp32_application_header_is_the_export_of_the_controller_file():
     committed = (ROOT / "firmware" / "esp32" / "main" / HEADER_NAME).read_text()
-    from zspuffin.control.firmware import spec_from_gaits
+    from zspuffin.app.firmware import spec_from_gaits
     assert committed == render_header(spec_from_gaits(CFG), "zspuffin export-firmware"), \
         "regenerate it: zspuffin export-firmware --out firmware/esp32/main"
 

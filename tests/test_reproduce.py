@@ -105,16 +105,14 @@ def test_report_is_self_contained(short_run):
 
 
 def test_failed_scenario_keeps_the_others_and_cli_exits_3(tmp_path, monkeypatch, capsys):
-    from zspuffin.app import runner
-
-    real = runner.run_scenario
+    real = rp.run_scenario
 
     def flaky(name, **kw):
         if name == "drop":
             raise RuntimeError("broken on purpose")
         return real(name, **{**kw, "duration": 0.5})
 
-    monkeypatch.setattr(runner, "run_scenario", flaky)
+    monkeypatch.setattr(rp, "run_scenario", flaky)
     monkeypatch.setattr(rp, "default_scenarios", lambda: ["drop", "release-submerged"])
     monkeypatch.setattr(rp, "TRIM_SPEEDS", ())
     assert cli.main(["reproduce", "--out", str(tmp_path)]) == cli.EXIT_RUN_FAILED

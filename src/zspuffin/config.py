@@ -32,6 +32,7 @@ import warnings
 from functools import cache
 
 import jax
+from jax._src import xla_bridge
 
 # XLA:CPU runs a while loop whose body touches less than this many bytes as one compiled
 # function (its "small while loop hoisting"); above it, every fused kernel of the body is a
@@ -134,7 +135,6 @@ def _tune_xla_cpu(tuning: str | None = None):
 @dataclasses.dataclass(frozen=True)
 class Configuration:
     """What ``configure`` changed in this process."""
-
     x64: bool  # jax_enable_x64 turned on here
     cache_dir: str | None  # the compilation cache turned on here, or None
     xla_flags: tuple[str, ...]  # flags added to XLA_FLAGS
@@ -146,8 +146,6 @@ def default_cache_dir() -> str:
 
 
 def backend_started() -> bool:
-    from jax._src import xla_bridge
-
     return bool(xla_bridge.backends_are_initialized())
 
 

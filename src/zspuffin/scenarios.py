@@ -11,16 +11,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .control.gaits import CPGController, cpg_inputs, continuity_metrics, load_cpg_config
+from .components.rotor import steady_state
 from .control.cpg import cpg_output
-from .control.flight import (WaterExitController, check_two_rotors, exit_inputs, load_flight_config, make_allocation,
-                             throttle_for, transition_inputs)
+from .control.flight import (
+    WaterExitController,
+    check_two_rotors,
+    exit_inputs,
+    load_flight_config,
+    make_allocation,
+    throttle_for,
+    transition_inputs,
+)
+from .control.gaits import CPGController, continuity_metrics, cpg_inputs, load_cpg_config
 from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_inputs
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
-from .physics.vehicle import immersion_of
 from .core.frames import attitude_of
-from .sim import Hold
 from .core.types import Controls, Environment, State, VehicleParams, make_state, zero_controls
+from .physics.vehicle import immersion_of
+from .sim import Hold
 
 SETTLE_SPEED = 0.01  # m/s: below this (and SETTLE_RATE) the vehicle counts as at rest
 SETTLE_RATE = np.radians(1.0)  # rad/s
@@ -149,7 +157,6 @@ def _cpg_outputs(params, states):
 
 def cpg_report(switches, controller: CPGController):
     """ControllerReport of a CPG run: its outputs as columns, continuity metrics, theta plots."""
-
     def report(inputs, time, ctrl_states) -> ControllerReport:
         theta, theta_dot = (np.asarray(a, np.float64) for a in
                             _cpg_outputs(inputs.params, jax.tree.map(jnp.asarray, ctrl_states)))
@@ -208,7 +215,6 @@ def swim_metrics(steady_from_s: float, distance_m: float | None = None, yaw: boo
     ranges are 5th-95th percentile spreads; with ``yaw`` also the mean yaw rate and the frequency
     of the largest peak of the yaw-rate spectrum (mean removed); with ``distance_m`` the time to
     cover that distance from the start of the steady part."""
-
     def metrics(p, env, time, states: State, controls, final) -> dict:
         t = np.asarray(time)
         t0 = steady_from_s if t[-1] > steady_from_s else 0.5 * (t[0] + t[-1])
@@ -303,7 +309,6 @@ def water_exit_metrics(p, env, time, states: State, controls, final) -> dict:
 
 def _hover_state(p, env, height=3.0):
     # hovering in the tail-sitter attitude (nose up), rotors at the speed that holds the weight
-    from .components.rotor import steady_state
 
     duty = throttle_for(make_allocation(p, FLIGHT), jnp.full(p.rotors.diameter.shape[0], float(p.mass * env.gravity) / 2))
     w, _ = steady_state(p.rotors, p.battery, duty, float(env.rho_air))

@@ -19,10 +19,11 @@ import threading
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.optimize import least_squares
 
+from ..core.types import Controls, Environment, VehicleParams, complete_state, make_state, replace
 from ..environment import make_environment
 from ..physics import state_derivative
-from ..core.types import Controls, Environment, VehicleParams, complete_state, make_state, replace
 
 BOUNDS = (np.array([math.radians(-10.0), 0.0, -0.6, 0.0]), np.array([math.radians(30.0), 1.0, 0.6, 5000.0]))
 TOLERANCE = 1e-6  # residual norm (m/s^2, rad/s^2 and rotor rad/s^2 / 1000) counted as trimmed
@@ -129,8 +130,6 @@ def trim_level(p: VehicleParams, speed: float, env: Environment | None = None, g
 
     Starts from ``guess`` (default 5 deg, throttle 0.3); if that does not trim, from each of
     ``RESTART_AOA_DEG`` in turn, and keeps the first trim (or the smallest residual)."""
-    from scipy.optimize import least_squares
-
     env = make_environment() if env is None else env
     res = make_residual(p, env) if residual is None else residual
     f = lambda x: np.asarray(res(x, speed))

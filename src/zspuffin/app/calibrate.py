@@ -14,19 +14,25 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import re
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import least_squares
 
+from ..scenarios import SCENARIOS
 from ..vehicle.loader import (
     VehicleFileError,
     _Section,
     check_meta,
     default_vehicle_path,
+    load_vehicle,
+    parse_override,
     read_toml,
     read_vehicle_toml,
     reraise_as,
 )
+from .runner import ConfigError, run_scenario
 
 MAX_PARAMETERS = 3
 CONTROL_STEP_S = 0.01  # s, the scenarios' controller period: the shortest duration a target can run
@@ -59,7 +65,6 @@ class Parameter:
 
 
 def default_targets_path() -> Path:
-    from importlib import resources
     return Path(str(resources.files("zspuffin") / "vehicles" / "calibration_targets.toml"))
 
 
@@ -70,7 +75,6 @@ def load_targets(path: str | Path | None = None) -> tuple[list[Target], list[Par
 
 
 def _targets_from_dict(raw, file):
-    from ..scenarios import SCENARIOS
 
     top = _Section(file, "", raw)
     check_meta(top)
@@ -103,8 +107,6 @@ def model_values(targets, params, x, vehicle=None, file: str = "<targets>", fail
     """The targets' metrics from the model with the parameters at x (NaN where a run failed; why,
     in ``failures`` by target name). A metric the scenario does not have is a CalibrationFileError
     naming the target."""
-    from .runner import ConfigError, run_scenario
-
     sets = [f"{p.path}={float(v)!r}" for p, v in zip(params, x)]
     failures = {} if failures is None else failures
     out = []
@@ -129,8 +131,6 @@ def model_values(targets, params, x, vehicle=None, file: str = "<targets>", fail
 def start_values(params, vehicle=None, file: str = "<targets>") -> list[float]:
     """The parameters' values in the vehicle file; a path that is not a real-valued parameter of
     that file is a CalibrationFileError naming ``parameters.<name>.path``."""
-    from ..vehicle.loader import load_vehicle, parse_override
-
     raw = read_vehicle_toml(vehicle)
     x0 = []
     for p in params:
@@ -153,8 +153,6 @@ def start_values(params, vehicle=None, file: str = "<targets>") -> list[float]:
 
 def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, start=None) -> dict:
     """Fit the parameters; write the calibrated vehicle file to ``out`` (if given). Returns a report."""
-    from scipy.optimize import least_squares
-
     targets, params = load_targets(targets_path)
     file = str(targets_path or default_targets_path())
     x0 = start_values(params, vehicle, file)

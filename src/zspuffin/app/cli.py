@@ -5,10 +5,23 @@
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import os
 import sys
 from pathlib import Path
 
+from .. import scenarios
+from ..analysis.trim import trim_sweep
+from ..components.rotor import static_table
 from ..config import configure
+from ..environment import RHO_AIR, RHO_WATER_FRESH
+from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
+from .calibrate import CalibrationError, calibrate, default_targets_path, load_targets, start_values
+from .firmware import ExportError, export_firmware
+from .output import write_outputs
+from .reproduce import ReproduceError, print_table, print_timing, reproduce
+from .runner import ConfigError, run_scenario, status_message
 
 EXIT_BAD_INPUT = 2
 EXIT_RUN_FAILED = 3
@@ -81,7 +94,6 @@ def _parser():
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     configure()  # float64, the compilation cache and zspuffin's XLA:CPU settings (zspuffin.config)
-    from .. import scenarios
 
     if args.command == "scenarios":
         width = max(len(n) for n in scenarios.SCENARIOS)
@@ -89,9 +101,6 @@ def main(argv=None) -> int:
             print(f"{name:<{width}}  {sc.description}")
         return 0
 
-    from .output import write_outputs
-    from ..vehicle.loader import VehicleFileError
-    from .runner import ConfigError, run_scenario, status_message
 
     if args.command == "rotors":
         return _rotors(args)
@@ -143,8 +152,6 @@ def main(argv=None) -> int:
 
 def writable_folder(path: Path) -> str | None:
     """Why ``path`` cannot be (made) a folder to write in, or None."""
-    import os
-
     try:
         if path.exists() and not path.is_dir():
             return "exists and is not a folder"
@@ -171,11 +178,7 @@ def writable_file(path: Path) -> str | None:
 
 
 def _rotors(args) -> int:
-    import json
 
-    from ..components.rotor import static_table
-    from ..environment import RHO_AIR, RHO_WATER_FRESH
-    from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
 
     throttles = args.throttle or [0.1, 0.25, 0.5, 0.75, 1.0]
     bad = [t for t in throttles if not 0.0 <= t <= 1.0]
@@ -214,8 +217,6 @@ MAX_TRIM_SPEED = 300.0  # m/s
 
 def parse_speeds(text: str) -> list[float]:
     """'A:B:STEP' -> [A, A + STEP, ..., B] (m/s); ValueError naming the problem."""
-    import math
-
     parts = text.split(":")
     try:
         a, b, step = (float(x) for x in parts)
@@ -232,11 +233,6 @@ def parse_speeds(text: str) -> list[float]:
 
 
 def _trim(args) -> int:
-    import json
-
-    from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
-    from ..analysis.trim import trim_sweep
-
     try:
         speeds = parse_speeds(args.speeds)
         p = load_vehicle(args.vehicle, dict(parse_override(t) for t in args.overrides))
@@ -255,7 +251,6 @@ def _trim(args) -> int:
         else:
             print(f"  {r['airspeed_mps']:12.2f}   not trimmable (residual {r['residual']:.3g})")
     if args.json:
-        import math
 
         finite = lambda v: None if isinstance(v, float) and not math.isfinite(v) else v  # (JSON has no NaN)
         out = [{k: finite(v) for k, v in r.items() if k != "x"} for r in rows]
@@ -268,12 +263,6 @@ def _trim(args) -> int:
 
 
 def _calibrate(args) -> int:
-    import json
-
-    from .calibrate import CalibrationError, calibrate, default_targets_path, load_targets, start_values
-    from ..vehicle.loader import VehicleFileError, load_vehicle
-    from .runner import ConfigError
-
     if args.max_evals < 1:
         print(f"zspuffin: error: --max-evals {args.max_evals}: must be at least 1", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -317,8 +306,6 @@ def _calibrate(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from .reproduce import ReproduceError, print_table, print_timing, reproduce
-
     try:
         results = reproduce(args.out, vehicle=args.vehicle, progress=not args.quiet, quiet=args.quiet)
     except ReproduceError as e:
@@ -336,9 +323,6 @@ def _reproduce(args) -> int:
     return 0
 
 def _export_firmware(args) -> int:
-    from ..control.firmware import ExportError, export_firmware
-    from ..vehicle.loader import VehicleFileError
-
     words = ["zspuffin export-firmware"] + ([f"--scenario {args.scenario}"] if args.scenario else []) + \
         [f"--gait {g}" for g in args.gait or []] + ([f"--controller {args.controller}"] if args.controller else [])
     try:

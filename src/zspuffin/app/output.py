@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.frames import attitude_of
+from ..report.plots import plot_run
 from .runner import RunResult, status_message
 
 
@@ -88,7 +89,6 @@ def write_outputs(res: RunResult, out_dir: Path, json_path: Path | None = None, 
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(text + "\n")
     if plots:
-        from ..report.plots import plot_run
 
         extra = res.report.plots if res.report is not None else None
         plot_run(cols, out_dir, res.scenario, extra, res.report.events if res.report is not None else ())

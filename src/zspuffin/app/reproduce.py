@@ -18,14 +18,31 @@ import json
 import math
 import os
 import platform
+import subprocess
 import sys
 import threading
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
+from importlib.metadata import version
 from pathlib import Path
 
+import jax
+import jaxlib
 import numpy as np
+from tqdm import tqdm
+
+from ..analysis.trim import trim_sweep
+from ..control.supervisor import MODES
+from ..core.frames import attitude_of
+from ..report.formatting import fmt
+from ..report.html import write_report
+from ..report.plots import plot_cpg_outputs, plot_mission, plot_swimming_attitude
+from ..scenarios import CPG_TRANSITIONS, FLAPPING_STEADY_FROM_S, SCENARIOS, shared_template
+from ..vehicle.loader import VehicleFileError, default_vehicle_path, load_vehicle, read_vehicle_toml
+from .calibrate import default_targets_path, load_targets
+from .output import _clean, write_outputs
+from .runner import ConfigError, run_scenario, status_message
 
 # The paper's experiments (issue 5), then the blueprint mission when it exists, then checks of
 # the physics that the paper has no experiment for.
@@ -115,9 +132,7 @@ def none_meaning(metric: str) -> str | None:
 class ReproduceError(ValueError):
     """Bad input to reproduce (an unwritable --out, an unknown scenario): one line, exit 2."""
 
-
 def default_scenarios() -> list[str]:
-    from ..scenarios import SCENARIOS
 
     names = list(EXPERIMENTS) + ([BLUEPRINT] if BLUEPRINT in SCENARIOS else []) + list(CHECKS)
     return [n for n in names if n in SCENARIOS]
@@ -177,8 +192,6 @@ def _walk(raw: dict, path: str):
 
 def calibration_section(vehicle, targets, parameters, experiments: dict, duration) -> dict:
     """What the vehicle file records of its calibration, with this run's values of the targets."""
-    from ..vehicle.loader import default_vehicle_path, read_vehicle_toml
-
     raw = read_vehicle_toml(vehicle)
     record = {k[len("record_"):]: v for k, v in (raw.get("calibration") or {}).items() if k.startswith("record_")}
     calibrated = "fitted_to" in record
@@ -212,8 +225,6 @@ def calibration_section(vehicle, targets, parameters, experiments: dict, duratio
 
 def _attitude_series(res) -> dict:
     """Pitch and roll (ZXY, deg) and yaw rate about the vertical (deg/s) of a run, for Fig. 9."""
-    from ..core.frames import attitude_of
-
     eul, R = attitude_of(np.asarray(res.states.quat_be))
     eul = np.degrees(eul)
     rate = np.degrees(np.einsum("nij,nj->ni", R, np.asarray(res.states.omega_b))[:, 2])
@@ -221,11 +232,7 @@ def _attitude_series(res) -> dict:
 
 
 def _versions() -> dict:
-    import jax
-    import jaxlib
-
     try:
-        from importlib.metadata import version
         zsp = version("zspuffin")
     except Exception:  # noqa: BLE001 - not installed as a distribution (a source checkout on sys.path)
         zsp = "unknown"
@@ -234,8 +241,6 @@ def _versions() -> dict:
 
 
 def _git_commit() -> str | None:
-    import subprocess
-
     try:
         r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
                            text=True, timeout=5, check=False)
@@ -247,17 +252,6 @@ def _git_commit() -> str | None:
 def machine() -> dict:
     return {"platform": platform.platform(), "machine": platform.machine(), "processor": platform.processor() or None,
             "cpu_count": os.cpu_count(), "python": platform.python_version()}
-
-
-def fmt(v) -> str:
-    """A metric value for the table."""
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, float)):
-        return f"{v:.4g}"
-    return str(v)
 
 
 def table_rows(results: dict) -> list[dict]:
@@ -315,11 +309,6 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     """
     t_start = time.perf_counter()
     out = check_out_dir(out)
-    from .calibrate import default_targets_path, load_targets
-    from .output import _clean, write_outputs
-    from ..vehicle.loader import VehicleFileError, load_vehicle
-    from .runner import ConfigError, run_scenario, status_message
-    from ..scenarios import CPG_TRANSITIONS, FLAPPING_STEADY_FROM_S, SCENARIOS, shared_template
 
     names = default_scenarios() if scenarios is None else list(scenarios)
     trim_speeds = TRIM_SPEEDS if trim_speeds is None else tuple(float(v) for v in trim_speeds)
@@ -335,7 +324,6 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     except VehicleFileError as e:
         raise ReproduceError(str(e)) from None
 
-    from tqdm import tqdm
 
     bar = tqdm(total=len(names) + 3, disable=not progress, unit="step", leave=False, file=sys.stderr,
                bar_format="{desc:<22}{percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}]")
@@ -402,7 +390,6 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
         t0 = time.perf_counter()
         if trim_speeds:
             try:
-                from ..analysis.trim import trim_sweep
 
                 trim_box["rows"] = [{k: v for k, v in r.items() if k != "x"}
                                     for r in trim_sweep(params, list(trim_speeds))]
@@ -487,7 +474,6 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
     bar.set_description_str("report")
     t0 = time.perf_counter()
     try:
-        from ..report.html import write_report
 
         results["run"]["timing"]["total_s"] = time.perf_counter() - t_start  # so far; rewritten below
         write_report(out / "report.html", results, out)
@@ -506,9 +492,6 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
 def _figures(fig_dir: Path, cpg_series, swim_series, steady_from_s, problems, say, mission=None) -> dict:
     """The paper-style figures (and the blueprint mission's); returns {key: path relative to the
     output folder}."""
-    from ..control.supervisor import MODES
-    from ..report.plots import plot_cpg_outputs, plot_mission, plot_swimming_attitude
-
     made = {}
     jobs = []
     if cpg_series is not None:
@@ -544,6 +527,4 @@ def _timed(fn, *args):
 
 
 def _write_json(path: Path, results: dict):
-    from .output import _clean
-
     path.write_text(json.dumps(_clean(results), indent=2) + "\n")

@@ -15,12 +15,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
 from .. import environment as envm
 from .. import scenarios as scen
-from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
-from ..sim import STATUS_MESSAGES, STATUS_OK, check_controller_rate, rollout, steps_for, to_dtype
+from ..control.sensors import Sensed, load_sensors, sensed_inputs
+from ..control.supervisor import Supervisor, can_supervise, supervised
 from ..core.types import Environment, complete_state
+from ..sim import STATUS_MESSAGES, STATUS_OK, check_controller_rate, rollout, steps_for, to_dtype
+from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
 
 
 class ConfigError(ValueError):
@@ -207,7 +210,6 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         controller, inner_inputs = sc.controller, sc.inputs(params)
         inputs = inner_inputs
         if sensed:  # the controller sees the sensors' estimate (control/sensors.py), not the true state
-            from ..control.sensors import Sensed, load_sensors, sensed_inputs
 
             controller = Sensed(controller, "sensed")
             inputs = sensed_inputs(inner_inputs, load_sensors(vehicle=params), env, sim_set.get("sensor_seed", 0))
@@ -225,7 +227,6 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
     own_inputs = inputs.inner if sensed else inputs  # what the scenario's report reads
     own = None  # with a shared structure: the scenario's controller states out of the supervisor's
     if shared is not None and not sensed:
-        from ..control.supervisor import Supervisor, can_supervise, supervised
 
         template = None
         if can_supervise(controller, ctrl_dt):
@@ -245,7 +246,6 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
     t_start = time.perf_counter()
     bar = None
     if progress and n_chunks > 1:
-        from tqdm import tqdm
         bar = tqdm(total=n_chunks * chunk_s, unit="sim s", delay=2.0, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
     for i in range(n_chunks):
         tr = rollout(p_run, env_run, state, controller, inputs, chunk_s, sim_dt, ctrl_dt, t0=i * chunk_s, ctrl_state0=cs)

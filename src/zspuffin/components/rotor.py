@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core.integrators import rk4_step
 from ..core.types import Battery, Rotors
@@ -104,8 +105,6 @@ def steady_state(r: Rotors, b: Battery, duty, rho, v_axial=0.0, duration=3.0, dt
 
 def static_table(r: Rotors, b: Battery, rho, duties):
     """Rows of steady static performance (all rotors at the same duty): dicts with units in keys."""
-    import numpy as np
-
     w, (thrust, tau, current, v_bat), power = jax.device_get(_static_rows(r, b, rho, jnp.asarray(duties, float)))
     return [{"duty": float(d), "speed_rpm": float(w[k, 0] * 60 / (2 * np.pi)), "thrust_N": float(thrust[k, 0]),
              "total_thrust_N": float(np.sum(thrust[k])), "current_A": float(current[k, 0]),
@@ -116,7 +115,6 @@ def static_table(r: Rotors, b: Battery, rho, duties):
 @jax.jit
 def _static_rows(r: Rotors, b: Battery, rho, duties):
     """steady_state and the electrical power at each duty (all rotors alike), in one compiled function."""
-
     def one(d):
         w, out = steady_state(r, b, jnp.full_like(r.diameter, d), rho)
         return w, out, electrical_power(r, out[2], w)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from concurrent.futures import ThreadPoolExecutor
 from importlib import resources
 from pathlib import Path
 
@@ -40,10 +41,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.frames import R_from_quat, cross, matvec
+from ..analysis import trim as trim_mod
+from ..analysis.trim import settled_derivative_host
+from ..components.rotor import propeller, static_table
+from ..core.frames import R_from_quat, cross, euler_from_quat, matvec, quat_from_euler
+from ..core.types import Controls, VehicleParams, pytree
+from ..environment import make_environment
 from ..physics import state_derivative
 from ..vehicle.loader import _Section, check_meta, read_toml, reraise_as
-from ..core.types import Controls, VehicleParams, pytree
 from .gaits import ControllerFileError
 
 SCALES = np.linspace(1.0, 0.0, 11)  # moment scalings tried by the allocation, largest first
@@ -120,7 +125,6 @@ def flight_config_from_dict(raw: dict, file: str = "<flight controller>") -> Fli
 @pytree
 class Allocation:
     """Numbers of the tilt-rotor allocation for one vehicle (``make_allocation``)."""
-
     inverse: jnp.ndarray  # (4, 4): [F_x, M_x, M_y, M_z] -> [u_1, u_2, v_1, v_2] at zero base tilt
     hub_y: jnp.ndarray  # (2,) m, lateral hub positions
     hinge_xz: jnp.ndarray  # (2, 2) m, [x, z] of each rotor's tilt hinge relative to the CG
@@ -157,8 +161,6 @@ def effectiveness(p: VehicleParams) -> np.ndarray:
 
 def make_allocation(p: VehicleParams, cfg: FlightConfig, rho_air: float = 1.204, n_table: int = 21) -> Allocation:
     """Invert the effectiveness map and tabulate static thrust against throttle in air."""
-    from ..components.rotor import static_table
-
     check_two_rotors(p, "the tilt-rotor allocation")
     duties = np.linspace(0.0, 1.0, n_table)
     rows = static_table(p.rotors, p.battery, rho_air, duties)
@@ -230,7 +232,6 @@ def throttle_for(a: Allocation, thrust):
 @pytree
 class HoverGains:
     """The hover loop gains as arrays (from a FlightConfig)."""
-
     kp: jnp.ndarray
     kv: jnp.ndarray
     ki: jnp.ndarray
@@ -384,8 +385,6 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
     commanded body moment M maps to wing-angle changes B^T (B B^T + damping I)^-1 J^-1 M.
     ``allocation`` (the vehicle's :func:`make_allocation`) is made here when not given.
     """
-    from ..analysis import trim as trim_mod
-    from ..environment import make_environment
 
     env = make_environment() if env is None else env
     row = trim_mod.trim_level(p, speed, env)
@@ -422,8 +421,6 @@ def _wing_response(pi, env, speed, x):
     of ``speed`` (ideal servos ``pi``), by central differences of the settled derivative (the
     trim's own compiled function, called six times: a forward-mode Jacobian through the fixed
     point's Newton iterations took several times longer to compile)."""
-    from ..analysis.trim import settled_derivative_host
-
     h = WING_RESPONSE_STEP
     x = np.asarray(x, float)
     w0 = np.array([0.0, 0.0, x[2]])  # the trim's wing angles
@@ -455,8 +452,6 @@ class LevelController:
         return LevelState(jnp.zeros((), state.velocity_b.dtype))
 
     def __call__(self, inp: LevelInputs, cs: LevelState, t, state):
-        from ..core.frames import euler_from_quat, quat_from_euler
-
         k = inp.gains
         R = R_from_quat(state.quat_be)
         om = state.omega_b
@@ -524,7 +519,6 @@ class WaterExitController:
     lifts out, and the tilt comes down as the nose rises so that the rotors keep pointing up. Phase 1, latched once the nose-up pitch passes ``handover_pitch``: the hover
     controller (tail-sitter attitude) holds the point ``climb`` above where it took over.
     """
-
     dt: float = 0.01
 
     def check_ctrl_dt(self, ctrl_dt: float):
@@ -572,7 +566,6 @@ def jax_tree_where(cond, a, b):
 @pytree
 class TransitionInputs:
     """Inputs of the transitions hover -> level flight -> hover: both controllers' inputs and the schedule."""
-
     hover: HoverInputs
     level: LevelInputs
     start: jnp.ndarray  # s, when the pitch-over begins
@@ -603,7 +596,6 @@ def transition_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitud
     flight takes over when the ramp is done and the speed (over ground: the controller knows no
     wind) is 80 % of the trim's, or ``level_wait`` s after the ramp at any speed (its airspeed
     loop then accelerates; without it a head wind could hold the pitch-over short of the speed)."""
-    from concurrent.futures import ThreadPoolExecutor
 
     w = p.wings
     with ThreadPoolExecutor(max_workers=1) as pool:  # the table (a compilation of its own) beside the trim
@@ -627,8 +619,6 @@ def _pitch_acc_grid(pq: VehicleParams, env, speed, alphas, w3s):
     """q' (rad/s^2) of steady flight at ``speed`` at each (angle of attack, W3 angle): rotors
     off, W1 and W2 untilted (``pq``: ideal servos, quasi-steady wings). One point after the
     other (``lax.map``): this compiles in about 60% of the time of a vmapped grid."""
-    from ..analysis import trim as trim_mod
-
     n = pq.rotors.diameter.shape[0]
 
     def pitch_acc(point):
@@ -647,8 +637,6 @@ def elevator_table(p: VehicleParams, speed: float, alphas_deg=tuple(range(-10, 9
     where no W3 angle within +-70 deg balances it, the one that comes closest. Aerodynamic
     moments scale together with the dynamic pressure, so the table holds at other speeds too
     (Reynolds-number effects aside). Returns (angles of attack rad, W3 angles rad)."""
-    from ..environment import make_environment
-
     env = make_environment() if env is None else env
     pq = dataclasses.replace(p, servo_model="ideal", wing_model="quasi-steady")  # steady: no Wagner lag
     grid = np.radians(np.linspace(-70.0, 70.0, 71))
@@ -733,8 +721,6 @@ class TransitionController:
     def _pitch_ramp(self, inputs: TransitionInputs, cs: TransitionState, state, nose_up_d, observed):
         """Controls of a pitch ramp to ``nose_up_d``; the wings' share of the weight from the
         speed (``observed`` False) or from the observer (True)."""
-        from ..core.frames import quat_from_euler
-
         g = inputs.hover.gains
         R = R_from_quat(state.quat_be)
         om = state.omega_b
@@ -750,7 +736,6 @@ class TransitionController:
         lift_share = jnp.clip((speed / lv.trim_speed) ** 2, 0.0, 1.0)  # share of the weight the wings carry
         # observer: vertical force other than the thrust (last step's thrust along body x)
         # (the thrust from the rotor speeds, as ESC telemetry gives them, and the airspeed along body x)
-        from ..components.rotor import propeller
 
         t_meas = jnp.sum(propeller(inputs.rotors, state.rotor_speed, 1.204, state.velocity_b[0])[0])
         f_meas = mass * ((v_e[2] - cs.v_z) / self.dt + grav) - t_meas * R[2, 0]

@@ -31,14 +31,27 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..core.frames import R_from_quat
-from ..sim import Hold, check_controller_rate
 from ..core.types import Controls, pytree
-from .flight import (HOVER_AGAIN, LEVEL_PHASE, PITCH_OVER, ExitInputs, ExitState, HoverController,
-                     HoverState, TransitionController, WaterExitController, jax_tree_where)
+from ..sim import Hold, check_controller_rate
+from .flight import (
+    HOVER_AGAIN,
+    LEVEL_PHASE,
+    PITCH_OVER,
+    ExitInputs,
+    ExitState,
+    HoverController,
+    HoverState,
+    TransitionController,
+    WaterExitController,
+    jax_tree_where,
+)
+from .gaits import CPGController
+from .vectored import VectoredController
 
 MODES = ("floating", "water-exit", "hover", "transition", "level-flight", "water-entry", "vectored-swimming",
          "flapping-swimming")
@@ -183,16 +196,12 @@ class SupervisorState:
 class Supervisor:
     """The mission state machine of the module docstring (runs at ``dt``, s). The first step
     begins at t = 0: roll out from t0 = 0."""
-
     dt: float = 0.01
 
     def check_ctrl_dt(self, ctrl_dt: float):
         HoverController(self.dt).check_ctrl_dt(ctrl_dt)
 
     def _subs(self):
-        from .gaits import CPGController
-        from .vectored import VectoredController
-
         return TransitionController(self.dt), VectoredController(), CPGController(self.dt)
 
     def init(self, inputs: SupervisorInputs, state):
@@ -361,8 +370,6 @@ def supervised(controller, inputs, template: SupervisorInputs):
     ``(supervisor inputs, own)``, ``own`` taking the supervisor's controller states to
     ``controller``'s, or None when the controller or its inputs' shapes do not fit the template.
     """
-    import jax
-
     sup = Supervisor()
     n = template.plan_modes.shape[0]
     if controller == sup:

@@ -11,6 +11,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from .frames import quat_from_euler
+
 
 def _static(default=None):
     return dataclasses.field(metadata=dict(static=True), default=default)
@@ -30,7 +32,6 @@ def replace(obj, **changes):
 @pytree
 class HullCells:
     """Box-shaped volume elements fixed to the body: the cells of the box hull primitives."""
-
     center_b: jax.Array  # (N, 3) m, cell centre relative to the CG, body axes
     size: jax.Array  # (N, 3) m, cell edge lengths along x_b, y_b, z_b
     volume: jax.Array  # (N,) m^3, displacing volume of the cell
@@ -104,7 +105,6 @@ class Polar:
 @pytree
 class WingAero:
     """Section model of the lifting strips (components/wing.py)."""
-
     polar: Polar
     le_suction: jax.Array  # -, efficiency of the unsteady leading-edge suction (1 = Garrick's)
     wagner_a: jax.Array  # (2,) -, Wagner-function coefficients A_1, A_2 (Jones)
@@ -270,8 +270,6 @@ def make_state(position_e=(0.0, 0.0, 0.0), euler_zxy=(0.0, 0.0, 0.0), velocity_b
     Wing angles and rates default to zero; the strips' Wagner states are filled in (zeros) by
     ``complete_state`` once the vehicle is known.
     """
-    from .frames import quat_from_euler
-
     phi, theta, psi = (jnp.asarray(a, dtype) for a in euler_zxy)
     opt = lambda x: None if x is None else jnp.asarray(x, dtype)
     return State(jnp.asarray(position_e, dtype), quat_from_euler(phi, theta, psi), jnp.asarray(velocity_b, dtype),

@@ -12,9 +12,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .. import environment as envm
-from . import wetted_share as ws
 from ..core.rows import dot_rows, lead_sum
 from ..core.types import Environment, VehicleParams, pytree
+from . import wetted_share as ws
 
 
 @pytree

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..core.rows import TRIL, body_rows, dot_rows, rotation_rows, symmetric_rows
 from ..core.frames import R_from_quat, matvec
+from ..core.rows import TRIL, body_rows, dot_rows, rotation_rows, symmetric_rows
 from ..core.types import Controls, Environment, State, VehicleParams, complete_state
 from . import added_mass as am
 from .constants import vehicle_constants

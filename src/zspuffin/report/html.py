@@ -10,6 +10,8 @@ import base64
 from html import escape
 from pathlib import Path
 
+from .formatting import fmt
+
 CSS = """
 body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 2em auto; max-width: 70em;
        padding: 0 1em; color: #1d1d1f; line-height: 1.45; }
@@ -42,9 +44,7 @@ FIGURE_CAPTIONS = {
 
 
 def _fmt(v) -> str:
-    """The printed table's value (zspuffin.app.reproduce.fmt), escaped; an en dash for none."""
-    from ..app.reproduce import fmt
-
+    """The printed table's value (``formatting.fmt``), escaped; an en dash for none."""
     return "&ndash;" if v is None else escape(fmt(v))
 
 

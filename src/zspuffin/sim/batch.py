@@ -14,8 +14,10 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
+from ..config import all_cores
 from ..core.types import Environment, State, VehicleParams, complete_state, replace
 from .engine import Trajectory, check_controller_rate, rollout, run, steps_for
 
@@ -39,8 +41,6 @@ def full_chunk(p: VehicleParams, dtype) -> int:
 def use_all_cores(n: int | None = None):
     """Give JAX one CPU device per core (call before the first JAX computation); the number
     asked for. The same as ``zspuffin.configure(cpu_devices=n)`` for this one setting."""
-    from ..config import all_cores
-
     n = all_cores() if n is None else n
     jax.config.update("jax_num_cpu_devices", int(n))
     return n
@@ -56,7 +56,6 @@ def over_devices(fn, batch: int, devices: int | None, in_specs, out_specs):
         n -= 1
     if n == 1:
         return fn
-    from jax.sharding import Mesh
 
     return jax.shard_map(fn, mesh=Mesh(np.array(cpus[:n]), ("batch",)), in_specs=in_specs, out_specs=out_specs,
                          check_vma=False)

@@ -19,9 +19,9 @@ import jax.numpy as jnp
 
 from ..core.integrators import rk4_step
 from ..core.rows import REDUCE_ROWS
+from ..core.types import Controls, Environment, State, VehicleParams, complete_state, pytree
 from ..physics.constants import vehicle_constants
 from ..physics.derivative import HELD_SERVO_MODELS, derivative, from_rows, hold, to_rows
-from ..core.types import Controls, Environment, State, VehicleParams, complete_state, pytree
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1

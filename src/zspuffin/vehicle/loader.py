@@ -13,8 +13,8 @@ frame (origin at the CG computed from the mass breakdown).
 from __future__ import annotations
 
 import math
-import warnings
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -26,12 +26,30 @@ import numpy as np
 from .. import config
 from ..components.polar import load_polar, thin_airfoil_polar
 from ..components.wing import WING_MODELS
-from ..core.parameter_files import (SOURCES, VehicleFileError, _Section, apply_overrides, check_meta,  # noqa: F401
-                                    parse_override, read_toml, reraise_as)
+from ..core.parameter_files import (  # noqa: F401
+    SOURCES,
+    VehicleFileError,
+    _Section,
+    apply_overrides,
+    check_meta,
+    parse_override,
+    read_toml,
+    reraise_as,
+)
+from ..core.types import (
+    Battery,
+    BodyAero,
+    Ellipsoids,
+    HullCells,
+    HydroDamping,
+    Rotors,
+    Servos,
+    VehicleParams,
+    WingAero,
+    WingStrips,
+)
 from .hull import hull_elements, inside_primitive
 from .wings import WING_PARTS, element_arrays, lifting_line_matrix, wing_strips
-from ..core.types import (Battery, BodyAero, Ellipsoids, HullCells, HydroDamping, Rotors, Servos, VehicleParams, WingAero,
-                    WingStrips)
 
 VECTORED_THROTTLE_DEFAULT = 0.5  # -, pilot throttle of the timed vectored run when a file has none
 

@@ -16,7 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .gaits import ControllerFileError, CPGConfig, CPGController, CPGInputs, load_cpg_config
+from .. import scenarios
+from ..control.gaits import (
+    SCHEDULE_PAD_START_S,
+    ControllerFileError,
+    CPGConfig,
+    CPGController,
+    CPGInputs,
+    load_cpg_config,
+)
+from ..vehicle.loader import load_vehicle
 
 HEADER_NAME = "zsp_params.h"
 
@@ -72,9 +81,6 @@ def spec_from_gaits(config: CPGConfig, gaits: list[str] | None = None) -> Firmwa
 
 def spec_from_scenario(name: str) -> FirmwareSpec:
     """The CPG gains, gaits and gait schedule of a scenario's controller inputs."""
-    from .. import scenarios
-    from ..vehicle.loader import load_vehicle
-
     if name not in scenarios.SCENARIOS:
         raise ExportError(f"unknown scenario {name!r}; known: {', '.join(scenarios.SCENARIOS)}")
     sc = scenarios.SCENARIOS[name]
@@ -86,7 +92,6 @@ def spec_from_scenario(name: str) -> FirmwareSpec:
     f = lambda a: np.asarray(a, np.float64)
     stacked = inputs.schedule.gaits
     names, gaits, schedule = [], [], []
-    from .gaits import SCHEDULE_PAD_START_S
 
     for k, t in enumerate(f(inputs.schedule.start_time_s)):
         if t >= SCHEDULE_PAD_START_S:  # padding (the same gait, never reached)
