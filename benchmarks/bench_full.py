@@ -6,10 +6,10 @@ Full model: the shipped vehicle with 2 rotors (motor states), 5 wings of 8 strip
 (W1, W2, W3 and the two inner wings; the shipped file has 8, 8, 6, 2, 2), unsteady section
 model with Wagner states and the lifting line, dynamic servos (9x9 mass matrix). Figures as
 in bench_passive.py: compilation, single vehicle, batch of 4096 in float64 and float32 with
-``zspuffin.batch.rollout_batch`` (its default, the batched kernel of ``zspuffin.batch_full`` in
+``zspuffin.sim.rollout_batch`` (its default, the engine's batch-last layout in
 chunks on each CPU device; and ``method="map"``, one single-vehicle rollout at a time on each),
 and jit(vmap(rollout)) on one device. The single vehicle is also timed in a fresh process with
-ZSPUFFIN_XLA_TUNING=full-single (sim.LLVM_FULL_SINGLE_JAX_0_10: faster for this case, slower for
+ZSPUFFIN_XLA_TUNING=full-single (config.LLVM_FULL_SINGLE_JAX_0_10: faster for this case, slower for
 batches and for the passive model, so not the default).
 """
 
@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import argparse
 
-import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
-from zspuffin.batch import use_all_cores
-from zspuffin.sim import LLVM_FULL_SINGLE_JAX_0_10, xla_cpu_backend_options
+import zspuffin
+from zspuffin.config import LLVM_FULL_SINGLE_JAX_0_10, all_cores, xla_cpu_backend_options
 
 from common import (  # isort: skip
     batch_rate,
@@ -40,7 +39,7 @@ def main():
     ap.add_argument("--single-seconds", type=float, default=5.0)
     ap.add_argument("--batch-seconds", type=float, default=0.1)
     args = ap.parse_args()
-    use_all_cores()  # before the first JAX computation (rollout_batch splits its batch over them)
+    zspuffin.configure(cpu_devices=all_cores())  # before the first JAX computation (rollout_batch splits its batch)
     import jax.numpy as jnp
 
     cold, warm = compile_times(FULL)
@@ -60,7 +59,7 @@ def main():
     print(f"  single vehicle, float64              {single:10,.0f} RK4 steps/s   (target >= 75,000)")
     print(f"  ... quasi-steady sections            {quasi:10,.0f} RK4 steps/s")
     print(f"  ... ideal servos (6x6)               {ideal:10,.0f} RK4 steps/s")
-    what = "LLVM vectorizes every loop, sim.py" if applies else "no effect here: needs JAX 0.10 and AVX-512"
+    what = "LLVM vectorizes every loop, config.py" if applies else "no effect here: needs JAX 0.10 and AVX-512"
     print(f"  ... ZSPUFFIN_XLA_TUNING=full-single  {forced:10,.0f} RK4 steps/s   ({what})")
     for name, v in batch.items():
         print(f"  batch of {args.batch}, {name}, rollout_batch   {soa[name]:10,.0f} vehicle-steps/s "

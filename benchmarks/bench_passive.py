@@ -11,8 +11,8 @@ The passive model is the shipped vehicle with the wings as added mass and flat-p
 * single-vehicle RK4 steps per second after compilation (``rollout``), with zspuffin's XLA
   setting (small while loops compiled as one kernel, see docs/speed.md) and, for comparison,
   without it (ZSPUFFIN_XLA_TUNING=0: one thunk per fused kernel, the old path);
-* vehicle-steps per second of a batch: ``zspuffin.batch.passive_rollout`` (batch on the
-  trailing axis, one CPU device per core) and jit(vmap(rollout)) with and without the XLA
+* vehicle-steps per second of a batch: ``zspuffin.sim.rollout_batch`` (the one rollout engine,
+  batch on the trailing axis in chunks, one CPU device per core) and jit(vmap(rollout)) with and without the XLA
   setting (the old path: without), in float64 and float32.
 
 "Old path" lines run in a fresh process with ZSPUFFIN_XLA_TUNING=0, which turns off both of
@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import argparse
 
-import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
-from zspuffin.batch import use_all_cores
+import zspuffin
+from zspuffin.config import all_cores
 
 from common import (batch_rate, batch_rate_subprocess, compile_times, header,  # isort: skip
-                    passive_batch_rate, single_rate, single_rate_subprocess)
+                    rollout_batch_rate, single_rate, single_rate_subprocess)
 
 PASSIVE = {"wing_aero.model": "potential", "servos.model": "ideal"}
 OLD = {"ZSPUFFIN_XLA_TUNING": "0"}
@@ -43,7 +43,7 @@ def main():
     ap.add_argument("--batch-seconds", type=float, default=0.2, help="simulated seconds for the batch run")
     ap.add_argument("--no-old", action="store_true", help="skip the old paths (they take a while)")
     args = ap.parse_args()
-    use_all_cores()  # before the first JAX computation
+    zspuffin.configure(cpu_devices=all_cores())  # before the first JAX computation
     import jax.numpy as jnp
 
     rows = []
@@ -61,8 +61,8 @@ def main():
         old = single_rate_subprocess(PASSIVE, args.single_seconds, args.repeats, OLD)
         rows.append(f"  ... old path (ZSPUFFIN_XLA_TUNING=0) {old:10,.0f} RK4 steps/s")
     for name, d in (("float64", jnp.float64), ("float32", jnp.float32)):
-        v = passive_batch_rate(PASSIVE, args.batch, args.batch_seconds, args.repeats, d)
-        rows.append(f"  batch of {args.batch}, {name}, passive_rollout {v:10,.0f} vehicle-steps/s (target >= 1,000,000)")
+        v = rollout_batch_rate(PASSIVE, args.batch, args.batch_seconds, args.repeats, d)
+        rows.append(f"  batch of {args.batch}, {name}, rollout_batch   {v:10,.0f} vehicle-steps/s (target >= 1,000,000)")
         if not args.no_old:
             v1 = batch_rate(PASSIVE, args.batch, args.batch_seconds, min(args.repeats, 3), d)
             rows.append(f"  ... jit(vmap(rollout)), XLA tuning on  {v1:10,.0f} vehicle-steps/s")

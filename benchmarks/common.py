@@ -11,6 +11,7 @@ import time
 
 COMPILE_SNIPPET = r"""
 import json, sys, time, zspuffin, jax.numpy as jnp
+zspuffin.configure()
 from zspuffin import load_vehicle, make_environment, make_state, rollout, Hold, zero_controls
 p, env = load_vehicle(overrides=json.loads(sys.argv[1])), make_environment()
 s = make_state((0.0, 0.0, 0.3))
@@ -23,6 +24,8 @@ print(time.perf_counter() - t)
 SINGLE_SNIPPET = r"""
 import json, sys
 sys.path.insert(0, sys.argv[1])
+import zspuffin
+zspuffin.configure()
 from common import single_rate
 print(single_rate(json.loads(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])))
 """
@@ -30,6 +33,8 @@ print(single_rate(json.loads(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]))
 BATCH_SNIPPET = r"""
 import json, sys
 sys.path.insert(0, sys.argv[1])
+import zspuffin
+zspuffin.configure()
 import jax.numpy as jnp
 from common import batch_rate
 print(batch_rate(json.loads(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), getattr(jnp, sys.argv[6])))
@@ -38,12 +43,12 @@ print(batch_rate(json.loads(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), 
 
 def _env(extra: dict | None) -> dict:
     """The environment for a child process; with ZSPUFFIN_XLA_TUNING in ``extra`` also without the
-    XLA flags that importing zspuffin here added to XLA_FLAGS (``sim.ADDED_XLA_FLAGS``: the child
+    XLA flags that zspuffin.configure() here added to XLA_FLAGS (``config.ADDED_XLA_FLAGS``: the child
     inherits them otherwise, and then adds none of its own)."""
     env = dict(os.environ)
     env.update(extra or {})
     if "ZSPUFFIN_XLA_TUNING" in (extra or {}):  # the child sets its own flags
-        from zspuffin.sim import ADDED_XLA_FLAGS
+        from zspuffin.config import ADDED_XLA_FLAGS
         flags = env.get("XLA_FLAGS", "").split()
         env["XLA_FLAGS"] = " ".join(f for f in flags if f not in ADDED_XLA_FLAGS)  # (the user's own stay)
     return env
@@ -142,27 +147,16 @@ def batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype)
 
 def rollout_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype, chunk: int | None = None,
                        method: str = "auto") -> float:
-    """Vehicle-steps per second of zspuffin.batch.rollout_batch (any model; split over the CPU devices),
+    """Vehicle-steps per second of zspuffin.sim.rollout_batch (any model; split over the CPU devices),
     keeping the final states only (``record=False``), as ``batch_rate`` does."""
     import jax
 
     from zspuffin import Hold
-    from zspuffin.batch import rollout_batch
+    from zspuffin.sim import rollout_batch
 
     pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
     run = lambda: jax.block_until_ready(rollout_batch(pb, eb, sb, Hold(), ub, seconds, chunk=chunk, method=method,
                                                           record=False).final_state)
-    return _batch_run_rate(run, batch, seconds, repeats)
-
-
-def passive_batch_rate(overrides: dict, batch: int, seconds: float, repeats: int, dtype) -> float:
-    """Vehicle-steps per second of zspuffin.batch.passive_rollout (batch last, split over the CPU devices)."""
-    import jax
-
-    from zspuffin.batch import passive_rollout
-
-    pb, eb, ub, sb = _batch_setup(overrides, batch, dtype)
-    run = lambda: jax.block_until_ready(passive_rollout(pb, eb, sb, ub, seconds).final_state)
     return _batch_run_rate(run, batch, seconds, repeats)
 
 

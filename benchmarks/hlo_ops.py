@@ -2,8 +2,8 @@
 
     python benchmarks/hlo_ops.py [--model passive|full|full-soa] [--batch B] [--top 30]
 
-Compiles one derivative (a single vehicle, or with ``--batch`` the batched passive kernel
-``zspuffin.batch.derivative_soa`` for B vehicles) with the persistent cache off, and counts the
+Compiles the one derivative (``zspuffin.physics.derivative``; a single vehicle, or with
+``--batch`` B vehicles side by side) with the persistent cache off, and counts the
 elementwise operations of the optimized HLO (each weighted by its element count, per vehicle)
 by the innermost zspuffin source line that produced them. XLA fuses cheap producers into each
 of their users, so a line whose count is several times its own arithmetic is being recomputed:
@@ -22,7 +22,9 @@ import re
 
 os.environ["JAX_ENABLE_COMPILATION_CACHE"] = "false"  # a cached executable keeps stale metadata
 
-import zspuffin  # noqa: E402,F401  (sets XLA_FLAGS before JAX starts)
+import zspuffin  # noqa: E402
+
+zspuffin.configure(cache_dir="")
 
 ELEMENTWISE = {"add", "subtract", "multiply", "divide", "maximum", "minimum", "compare", "select", "abs", "sqrt",
                "rsqrt", "negate", "exponential", "log", "power", "and", "or", "not", "clamp", "tanh", "sign", "floor",
@@ -31,41 +33,29 @@ LINE = re.compile(r"^\s*(?:ROOT\s+)?%?[\w.\-]+ = \w+\[([\d,]*)\][^ ]* ([\w\-]+)\
 
 
 def compile_derivative(model: str, batch: int):
+    """The physics' one derivative for ``batch`` vehicles (0: one, as a batch of one), compiled as
+    a rollout runs it: params and the vehicle's constants are values; with ideal servos the held
+    geometry (built once per control step) enters as a value too."""
     import jax
     import jax.numpy as jnp
 
-    from zspuffin import load_vehicle, make_environment, make_state, zero_controls
+    from zspuffin import load_vehicle, make_environment, make_state
     from zspuffin.core.types import complete_state
+    from zspuffin.physics import derivative, hold
+    from zspuffin.physics.constants import vehicle_constants
+    from zspuffin.physics.derivative import to_rows
 
     over = {"wing_aero.model": "potential", "servos.model": "ideal"} if model == "passive" else {}
     if model == "full-soa":
         over = {f"wings.{w}.strips": 8 for w in ("W1", "W2", "W3", "inner_left", "inner_right")}
-    p, env, u = load_vehicle(overrides=over), make_environment(), zero_controls()
-    if model == "full-soa":  # the batched full kernel, as a rollout runs it: params and constants are values
-        from zspuffin.batch_full import derivative_full_soa, make_full_kernel, to_soa
-
-        n = max(batch, 1)
-        sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, n))
-        x = to_soa(complete_state(p, sb))
-        uu = (jnp.zeros((p.rotors.diameter.shape[0], n)), jnp.zeros((3, n)))
-        f = lambda p, k, x, uu: derivative_full_soa(p, env, k, x, uu, 0.0)
-        return jax.jit(f).lower(p, make_full_kernel(p), x, uu).compile()
-    if batch:
-        from zspuffin.batch import derivative_soa, make_kernel
-
-        if model != "passive":  # (full-soa returned above)
-            raise SystemExit("--batch needs --model passive (the batched kernel is the passive model's)")
-        sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, batch))
-        sb = complete_state(p, sb)
-        x = tuple(a.T for a in (sb.position_e, sb.quat_be, sb.velocity_b, sb.omega_b, sb.rotor_speed))
-        k = make_kernel(p, u, nb=1)
-        return jax.jit(lambda x: derivative_soa(p, env, k, x, 0.0)).lower(x).compile()
-    from zspuffin.dynamics import derivative_held, hold_controls
-
-    # as in a rollout: the held wing geometry is computed once per control step, outside the RK4
-    # stages, and enters as a value
-    s = complete_state(p, make_state((0.0, 0.0, 0.05)))
-    return jax.jit(lambda s, wg: derivative_held(p, env, s, wg, 0.0)).lower(s, hold_controls(p, u)).compile()
+    p, env = load_vehicle(overrides=over), make_environment()
+    n = max(batch, 1)
+    sb = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, n))
+    x = to_rows(complete_state(p, sb))
+    uu = (jnp.zeros((p.rotors.diameter.shape[0], n)), jnp.zeros((3, n)))
+    f = lambda p, k, x, held: derivative(p, env, k, x, held, 0.0)
+    k = vehicle_constants(p)
+    return jax.jit(f).lower(p, k, x, hold(p, k, uu)).compile()
 
 
 def _table(txt: str, name: str) -> list[str]:
@@ -120,8 +110,8 @@ def attribute(txt: str):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", choices=("passive", "full", "full-soa"), default="full")
-    ap.add_argument("--batch", type=int, default=0, help="the batched passive kernel (or with full-soa the batched "
-                    "full kernel, 40 strips) for this many vehicles")
+    ap.add_argument("--batch", type=int, default=0, help="this many vehicles side by side (default: one); "
+                    "full-soa is the full model with 40 strips")
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--loops", action="store_true", help="rank lines by the fused loops and dots they end")
     args = ap.parse_args()
@@ -131,9 +121,7 @@ def main():
     ca = c.cost_analysis()
     ca = ca[0] if isinstance(ca, list) else ca
     count, loops = attribute(txt)
-    what = f"batched passive kernel, {args.batch} vehicles" if args.batch else f"{args.model} model, one vehicle"
-    if args.model == "full-soa":
-        what = f"batched full kernel (40 strips), {per} vehicle(s)"
+    what = f"{args.model} model, {per} vehicle(s)"
     print(f"derivative of the {what}, per vehicle: XLA flops {ca['flops'] / per:,.0f}, elementwise operations "
           f"{sum(count.values()) / per:,.0f}; {txt.count(' fusion(')} fused loops, {txt.count(' dot(')} dots")
     if args.loops:

@@ -42,10 +42,10 @@ MOVES = ("mov", "vmov", "add", "cmp", "inc", "lea", "j", "nop", "xchg", "data16"
 
 def child(model: str, seconds: float, out: str):
     """Compile the rollout, dump the executable anonymous mappings, run it (under perf)."""
-    import zspuffin  # noqa: F401  (sets XLA_FLAGS before JAX starts)
-    from zspuffin.batch import passive_rollout, rollout_batch, use_all_cores
+    import zspuffin
 
-    use_all_cores(1)
+    zspuffin.configure(cpu_devices=1)  # before JAX starts
+    from zspuffin.sim import rollout_batch
     import jax
     import jax.numpy as jnp
 
@@ -55,8 +55,8 @@ def child(model: str, seconds: float, out: str):
     env, u = make_environment(), zero_controls()
     if model == "batch":
         states = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, 128))
-        run = lambda: jax.block_until_ready(passive_rollout(p, env, states, u, seconds).final_state)
-    elif model == "full-batch":  # one chunk of rollout_batch's batched kernel (zspuffin.batch_full)
+        run = lambda: jax.block_until_ready(rollout_batch(p, env, states, Hold(), u, seconds, record=False).final_state)
+    elif model == "full-batch":  # one chunk of rollout_batch
         states = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.3, 0.3, 32))
         run = lambda: jax.block_until_ready(rollout_batch(p, env, states, Hold(), u, seconds, record=False,
                                                           chunk=32).final_state)

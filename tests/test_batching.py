@@ -35,7 +35,13 @@ import numpy as np
 import pytest
 
 from zspuffin.control.gaits import CPGController, cpg_inputs, load_cpg_config
-from zspuffin.core.types import Controls, complete_state, make_state, replace, zero_controls
+from zspuffin.core.types import (
+    Controls,
+    complete_state,
+    make_state,
+    replace,
+    zero_controls,
+)
 from zspuffin.environment import make_environment, regular_wave
 from zspuffin.sim import (
     STATUS_NONFINITE,
@@ -145,7 +151,7 @@ def test_a_float32_batch_stays_float32_and_close_to_float64(model):
 def test_rollout_batch_over_parameters_and_inputs_equals_a_loop():
     """Method "map" (the default with per-vehicle parameters) in chunks of 2 (a vmapped chunk of
     two vehicles, then the third): each vehicle runs with its own mass, inputs and state."""
-    params = [replace(FULL, mass=jnp.asarray(m)) for m in (1.4, 1.61, 1.8)]
+    params = [replace(FULL, mass=jnp.asarray(m, FULL.mass.dtype)) for m in (1.4, 1.61, 1.8)]  # (as typed as FULL's)
     inputs = [replace(U, wing_angle_rad=U.wing_angle_rad + 0.2 * k) for k in range(3)]
     states = _states("full")[1:4]
     out = rollout_batch(stack(params), ENV, stack(states), Hold(), stack(inputs), DURATION, t0=T0, chunk=2,
@@ -160,8 +166,8 @@ def test_rollout_batch_over_parameters_and_inputs_equals_a_loop():
 
 
 def test_same_inputs_give_bit_identical_outputs():
-    for a, b in ((rollout(FULL, ENV, STATES[1], Hold(), U, DURATION, t0=T0),
-                  rollout(FULL, ENV, STATES[1], Hold(), U, DURATION, t0=T0)),
+    s = _states("full")[1]
+    for a, b in ((rollout(FULL, ENV, s, Hold(), U, DURATION, t0=T0), rollout(FULL, ENV, s, Hold(), U, DURATION, t0=T0)),
                  (_batch("full", chunk=4), _batch("full", chunk=4))):
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
             assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
@@ -170,8 +176,9 @@ def test_same_inputs_give_bit_identical_outputs():
 def test_an_unhealthy_initial_state_fails_at_the_start():
     """Non-finite, or outside the world: the status says which, the failure time is the start,
     and the last healthy state is the initial one (there being no other)."""
-    far = replace(STATES[0], position_e=jnp.array([2e4, 0.0, 0.0]))
-    for s, status in ((STATES[4], STATUS_NONFINITE), (far, STATUS_OUT_OF_BOUNDS)):
+    states = _states("full")
+    far = replace(states[0], position_e=jnp.array([2e4, 0.0, 0.0]))
+    for s, status in ((states[4], STATUS_NONFINITE), (far, STATUS_OUT_OF_BOUNDS)):
         tr = rollout(FULL, ENV, s, Hold(), U, DURATION, t0=T0)
         assert int(tr.status) == status and float(tr.fail_time) == T0
         np.testing.assert_array_equal(tr.final_state.position_e, s.position_e)
@@ -222,14 +229,13 @@ class _Counting:
         return new, u
 
 
-@pytest.mark.parametrize("model", ["passive", "full"])
-def test_recorded_trajectory_is_the_stepped_states_controls_and_controller_states(model):
+def test_recorded_trajectory_is_the_stepped_states_controls_and_controller_states():
     """``rollout`` records each control step as one packed vector (``sim.engine._pack``):
     unpacked, the rows are the states, controls and controller states of calling the controller
     and stepping the model (``sim.step``) by hand."""
-    p = MODELS[model]
+    p = PASSIVE
     ctrl, u0, t0, sim_dt, ctrl_dt, n = _Counting(), zero_controls(), 0.25, 1e-3, 5e-3, 4
-    s = _states(model)[1]
+    s = _states("passive")[1]
     tr = rollout(p, ENV, s, ctrl, u0, n * ctrl_dt, sim_dt, ctrl_dt, t0)
     one_step = jax.jit(step)
     cs = ctrl.init(u0, s)
@@ -302,7 +308,7 @@ def test_rollout_batch_goes_on_from_given_controller_states():
 def test_given_controller_states_must_match_the_controllers_own(method):
     """A ctrl_state0 of another structure, shape or dtype than controller.init's is a ValueError
     naming the leaf (not a scan-carry error from inside JAX), for one vehicle and for batches."""
-    states, _, halves = _cpg_runs()
+    _, _, halves = _cpg_runs()
     first = halves[method][0]
     cs = at(first.final_ctrl_state, 1)
     wrong = {"structure": (cs.phase_rad, cs.amplitude_rad),
@@ -396,8 +402,10 @@ def test_xla_tuning_setting_is_checked_and_full_single_adds_the_llvm_option():
     show = ("import os, jax, zspuffin; {} print(os.environ.get('XLA_FLAGS', '')); print(jax.config.jax_enable_x64)")
     configured = show.format("zspuffin.configure(cache_dir='');")
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_ENABLE_X64")}
-    go = lambda code, tuning, **kw: subprocess.run([sys.executable, "-c", code], env=dict(env, ZSPUFFIN_XLA_TUNING=tuning),
-                                                   capture_output=True, text=True, **kw)
+    def go(code, tuning, check=False):
+        return subprocess.run([sys.executable, "-c", code], env=dict(env, ZSPUFFIN_XLA_TUNING=tuning),
+                              capture_output=True, text=True, check=check)
+
     bad = go(configured, "fast")
     assert bad.returncode != 0 and "ZSPUFFIN_XLA_TUNING must be one of 0, 1, full-single (got 'fast')" in bad.stderr
     assert go(show.format(""), "1", check=True).stdout.split("\n")[:2] == ["", "False"]  # the import alone

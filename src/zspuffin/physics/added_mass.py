@@ -9,6 +9,10 @@ Body level (hull ellipsoids, Fossen 2011 eqs. 6.43, 10.1; NOTES.md item 1):
 Each element is scaled by its wetted share and by rho_water / 1000 (the coefficients are stored
 per 1000 kg/m^3).
 
+The strips that move with the body (all of them with ideal servos, the wings held) are part of
+this rigid body: their added mass joins the hull's in these terms. Where the wings turn relative
+to the body (dynamic servos), each strip has its own:
+
 Strip level (a rigid flat plate with fluid impulse P = m_n w n, H = I_p alpha_dot p about its
 mid-chord): Kirchhoff's equations in the strip's frame give the loads F = -m_n (w' n + w omega_s
 x n), M = -m_n w (u x n) - omega_s x H. The m_n g . nu' part of w' is in the mass matrix; the rest
@@ -17,6 +21,8 @@ entry each (every strip rides on one wing), so the hinge block of the 9x9 mass m
 """
 
 from __future__ import annotations
+
+import jax.numpy as jnp
 
 from ..core.rows import TRIL, cross_rows, dot_rows, lead_sum, sum_ordered, symmetric_rows
 from .constants import PITCH_TRIL
@@ -68,15 +74,47 @@ def strip_kirchhoff_loads(k, g, flow, m_n, i_p, omega, current_b, garrick_suctio
     return F, M
 
 
+def held_strip_edge_suction(g, flow, m_n, garrick_suction: bool):
+    """With the wings held, the strips' Kirchhoff terms are in the body-level ones (the strips move
+    with the body); what a section model with Garrick's suction takes out of them per strip is the
+    acyclic edge suction, the chordwise part of -m_n w omega x n: returned as a force per strip
+    (3 rows, or None)."""
+    if not garrick_suction:
+        return None
+    on = cross_rows(flow.omega_strip, g.normal)
+    ftc = (m_n * dot_rows(flow.u_water, g.normal)) * dot_rows(on, g.chord_dir)
+    return [ftc * g.chord_dir[i] for i in range(3)]
+
+
 def strip_rows(g):
     """The strips' body rows g6 = [n, r x n] (6 rows (S, B)) and hinge entries h_g = arm . n."""
     return tuple(g.normal) + cross_rows(g.center, g.normal), dot_rows(g.arm, g.normal)
 
 
-def strip_mass_blocks(k, env, m_n, strip_fraction, g6, gh=None):
+def held_strip_mass(k, g6):
+    """Per strip, fully wetted, the lower triangle (TRIL) of its body-block added mass
+    m_n g6 g6^T + I_p e e^T at a held geometry (21, S, B_g): the body block is then one
+    contraction with the wetted shares in each derivative (``strip_mass_blocks``)."""
+    pitch = dict(zip(PITCH_TRIL, range(len(PITCH_TRIL))))
+    rows = []
+    for ij in TRIL:
+        e = k.m_n * g6[ij[0]] * g6[ij[1]]
+        rows.append(e + k.pitch_mass[pitch[ij]][:, None] if ij in pitch else e)
+    return jnp.stack(rows)
+
+
+def strip_mass_blocks(k, env, m_n, strip_fraction, g6, gh=None, held_mass=None):
     """Blocks of sum_s m_n g9 g9^T + I_p e9 e9^T: the body block (dict of the lower triangle's
     rows), and with the hinge entries ``gh`` (dynamic servos) the body-hinge coupling B[i][j]
-    (6 x 3 rows) and the hinge diagonal (3 rows)."""
+    (6 x 3 rows) and the hinge diagonal (3 rows). ``held_mass``: ``held_strip_mass`` of a held
+    geometry (the same sums; with one geometry for the whole batch, a matrix product)."""
+    if held_mass is not None:
+        scale = water_scale(env)
+        if held_mass.shape[-1] == 1:  # static: one geometry for the batch
+            m = (scale * held_mass[..., 0]) @ strip_fraction
+        else:
+            m = scale * lead_sum(jnp.moveaxis(held_mass * strip_fraction[None], 1, 0))
+        return {ij: m[e] for e, ij in enumerate(TRIL)}, None, None
     mg = [m_n * g6[i] for i in range(6)]
     pm = (water_scale(env) * k.pitch_mass) @ strip_fraction  # (18, B)
     body = {ij: lead_sum(mg[ij[0]] * g6[ij[1]]) for ij in TRIL}

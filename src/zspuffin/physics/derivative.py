@@ -47,12 +47,19 @@ class Held:
     throttle: jax.Array  # (R, B) ESC duties
     command: jax.Array  # (3, B) rad, wing-angle commands
     geometry: Geometry | None  # at the commands (ideal servos); None: at the state's angles (dynamic)
+    strip_rows: tuple | None  # the strips' rows g6 = [n, r x n] at that geometry (6 rows)
+    strip_mass: jax.Array | None  # (21, S, B) their fully wetted body-block added mass (added_mass.held_strip_mass)
 
 
 def hold(p: VehicleParams, k: VehicleConstants, u) -> Held:
-    """The held commands u = (throttle, wing-angle commands) of a control step."""
+    """The held commands u = (throttle, wing-angle commands) of a control step; with ideal servos
+    also the geometry at the commands and what follows from it alone (built once per control step)."""
     throttle, command = u
-    return Held(throttle, command, geometry(k, command) if p.servo_model in HELD_SERVO_MODELS else None)
+    if p.servo_model not in HELD_SERVO_MODELS:
+        return Held(throttle, command, None, None, None)
+    g = geometry(k, command)
+    g6, _ = am.strip_rows(g)
+    return Held(throttle, command, g, g6, am.held_strip_mass(k, g6))
 
 
 def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held: Held, t):
@@ -70,22 +77,34 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     v_rel_cg, rho_cg = environment_flow.at_cg(env, vr, cur, wnd, im.hull_fraction)
     nu_r = tuple(vr[i] - cur[i] for i in range(3)) + wr  # relative to the current
 
-    # ---- body-level terms: gravity and buoyancy, fuselage, hull damping, Coriolis of body and hull
-    M_hull = am.hull_added_mass(k, env, im.ellipsoid_fraction)
+    # ---- body-level terms: gravity and buoyancy, fuselage, hull damping, the rigid body's Coriolis
     f_fus, m_fus = fuselage_wrench(p, rho_cg, v_rel_cg, wr)
     tau = [a + b for a, b in zip(gravity_and_buoyancy(p, env, R, im), f_fus + m_fus, strict=True)]
-    tau = [a + b for a, b in zip(tau, hull_damping(p, im.hull_fraction, nu_r), strict=True)]
-    tau = [a - b - c for a, b, c in zip(tau, rigid_body_coriolis(p, vr, wr), am.added_mass_coriolis(M_hull, nu_r, wr, cur),
+    tau = [a + b - c for a, b, c in zip(tau, hull_damping(p, im.hull_fraction, nu_r), rigid_body_coriolis(p, vr, wr),
                                         strict=True)]
 
-    # ---- wing strips: Kirchhoff added-mass loads and the section model's loads
-    flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)
+    # ---- added mass: of the hull and the strips, its Kirchhoff terms at body level for what moves with
+    # the body (the hull; with ideal servos the strips too), per strip where the wings turn
+    M_hull = am.hull_added_mass(k, env, im.ellipsoid_fraction)
     m_n, i_p = am.strip_added_masses(k, env, im.strip_fraction)
+    g6, gh = am.strip_rows(g) if dynamic else (held.strip_rows, None)
+    body, coupling, hinge = am.strip_mass_blocks(k, env, m_n, im.strip_fraction, g6, gh, held.strip_mass)
+    M_rigid = M_hull if dynamic else [[M_hull[i][j] + body[(i, j) if i >= j else (j, i)] for j in range(6)]
+                                      for i in range(6)]
+    tau = [a - b for a, b in zip(tau, am.added_mass_coriolis(M_rigid, nu_r, wr, cur), strict=True)]
+
+    # ---- wing strips: the section model's loads (and the strips' own Kirchhoff terms with dynamic servos)
+    flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)
     section = section_model(p)
-    F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, wr, cur, section.garrick_suction)
     f_n, f_c, m_p, z_dot = section.loads(p, env, k, flow, im.strip_fraction, wag)
-    F = [F_k[i] + f_n * g.normal[i] + f_c * g.chord_dir[i] for i in range(3)]
-    M = [M_k[i] + m_p * k.pitch[i] for i in range(3)]
+    F = [f_n * g.normal[i] + f_c * g.chord_dir[i] for i in range(3)]
+    M = [m_p * k.pitch[i] for i in range(3)]
+    if dynamic:
+        F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, wr, cur, section.garrick_suction)
+        F, M = [F_k[i] + F[i] for i in range(3)], [M_k[i] + M[i] for i in range(3)]
+    else:
+        suction = am.held_strip_edge_suction(g, flow, m_n, section.garrick_suction)
+        F = F if suction is None else [F[i] + suction[i] for i in range(3)]
     strips, strips_hinge = strip_wrench(k, g, F, M, dynamic)
 
     # ---- rotors (they ride on the wings and tilt with them)
@@ -96,7 +115,6 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
         tau3 = [a + b for a, b in zip(strips_hinge, rotor_hinge_moments(k, rot_hinge), strict=True)]
 
     # ---- water entry
-    g6, gh = am.strip_rows(g)
     if p.water_entry:  # static
         ent, ent_h = water_entry(p, env, k, g, im, pos, R, vr, wr, nu_r, t, g6, gh if dynamic else None, th)
         tau = [tau[i] + ent[i] for i in range(6)]
@@ -104,7 +122,6 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
             tau3 = [tau3[j] + ent_h[j] for j in range(3)]
 
     # ---- mass matrix: rigid body, added mass of hull and strips (and servo rotors); solve
-    body, coupling, hinge = am.strip_mass_blocks(k, env, m_n, im.strip_fraction, g6, gh if dynamic else None)
     A = [[k.rigid[i, j] + body[(i, j)] + M_hull[i][j] if j <= i else None for j in range(6)] for i in range(6)]
     zeros = jnp.zeros_like(ang)
     if dynamic:

@@ -35,7 +35,12 @@ STATUS_MESSAGES = {
 
 @dataclasses.dataclass(frozen=True)
 class Hold:
-    """Passive controller: holds the controls given as its inputs."""
+    """Passive controller: holds the controls given as its inputs.
+
+    ``commands_are_inputs``: its commands are its inputs, so a batch that shares the inputs shares
+    the commands, and ``run`` builds their held geometry once for the whole batch."""
+
+    commands_are_inputs = True
 
     def init(self, inputs, state):
         return ()
@@ -199,6 +204,11 @@ def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n
         cs0 = ctrl_state0
     call = jax.vmap(controller, in_axes=(in_u, 0, None, 0))
     x0 = to_rows(states)
+    # commands shared by the whole batch (a Hold of shared inputs): one held geometry for all, with a
+    # batch axis of 1 (the vehicle's constants broadcast along the batch, as (S, 1) arrays)
+    shared = None
+    if getattr(controller, "commands_are_inputs", False) and not batched_inputs:
+        shared = hold(p, k, (jnp.asarray(inputs.throttle, dtype)[:, None], jnp.asarray(inputs.wing_angle_rad, dtype)[:, None]))
     layout = []  # the recorded tree's shapes and dtypes, noted when the scan traces its body
 
     def control_step(carry, j):
@@ -206,7 +216,7 @@ def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n
         t = t0 + j * ctrl_dt
         cs_new, u = call(inputs, cs, t, from_rows(x))
         cu = (u.throttle.T, u.wing_angle_rad.T)
-        held = hold(p, k, cu)  # (ideal servos: the geometry at the commands, once per control step)
+        held = hold(p, k, cu) if shared is None else shared  # (ideal servos: the geometry at the commands)
         new, _ = jax.lax.scan(lambda s, i: (rk4_rows(p, env, k, s, held, t + i * sim_dt, sim_dt), None),
                               _held_start(p, x, cu), jnp.arange(sub, dtype=dtype), unroll=unroll)
         finite, inside = healthy_rows(new, env)
