@@ -5,7 +5,7 @@ chord in a uniform stream ``U`` of water. The same geometry and motion are run t
 
 * PteraSoftware's unsteady ring-vortex-lattice solver (an independent, inviscid 3D panel
   method: ``pip install -e ".[dev]"``), and
-* our strip model (``zspuffin.dynamics.wing_loads``: Wagner states, Garrick suction, strip
+* our strip model (``zspuffin.physics.vehicle.wing_loads``: Wagner states, Garrick suction, strip
   added mass, optional lifting-line downwash), integrated exactly as ``tests/test_wing.py``
   does for its closed-form checks (the small helpers are copied here so that the tool does
   not import the test suite).
@@ -211,12 +211,14 @@ def run_ours(case: Case, polar, downwash, periods=6, steps_per_period=400):
     import jax
     import jax.numpy as jnp
 
-    import zspuffin  # noqa: F401  (float64)
-    from zspuffin.dynamics import wing_loads
-    from zspuffin.sim import rk4_step
-    from zspuffin.environment import make_environment
-    from zspuffin.vehicle.loader import vehicle_from_dict
+    import zspuffin
+
+    zspuffin.configure()  # float64
+    from zspuffin.core.integrators import rk4_step
     from zspuffin.core.types import make_state
+    from zspuffin.environment import make_environment
+    from zspuffin.physics.vehicle import wing_loads
+    from zspuffin.vehicle.loader import vehicle_from_dict
 
     p = vehicle_from_dict(strip_vehicle(case, polar, downwash), "<crosscheck>")
     env = make_environment(current_e=(-case.U, 0.0, 0.0), rho_water=case.rho)

@@ -77,18 +77,22 @@ def strip_kirchhoff_loads(k, g, flow, m_n, i_p, omega, current_b, garrick_suctio
 def held_strip_edge_suction(g, flow, m_n, garrick_suction: bool):
     """With the wings held, the strips' Kirchhoff terms are in the body-level ones (the strips move
     with the body); what a section model with Garrick's suction takes out of them per strip is the
-    acyclic edge suction, the chordwise part of -m_n w omega x n: returned as a force per strip
-    (3 rows, or None)."""
+    acyclic edge suction, the chordwise part of -m_n w omega x n: returned as a force along each
+    strip's chord (S, B), or None."""
     if not garrick_suction:
         return None
     on = cross_rows(flow.omega_strip, g.normal)
-    ftc = (m_n * dot_rows(flow.u_water, g.normal)) * dot_rows(on, g.chord_dir)
-    return [ftc * g.chord_dir[i] for i in range(3)]
+    return (m_n * dot_rows(flow.u_water, g.normal)) * dot_rows(on, g.chord_dir)
 
 
 def strip_rows(g):
     """The strips' body rows g6 = [n, r x n] (6 rows (S, B)) and hinge entries h_g = arm . n."""
     return tuple(g.normal) + cross_rows(g.center, g.normal), dot_rows(g.arm, g.normal)
+
+
+def chord_rows(g):
+    """The strips' body rows along their chords, gc = [c, r x c] (6 rows (S, B))."""
+    return tuple(g.chord_dir) + cross_rows(g.center, g.chord_dir)
 
 
 def held_strip_mass(k, g6):

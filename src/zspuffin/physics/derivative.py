@@ -34,7 +34,7 @@ from .immersion import immersion
 from .rigid_body import kinematics, rigid_body_coriolis
 from .rotors import rotor_hinge_moments, rotor_loads
 from .servos import servo_hinge_torque
-from .strips import section_model, strip_flow, strip_wrench
+from .strips import held_strip_wrench, section_model, strip_flow, strip_wrench
 from .water_entry import water_entry
 
 HELD_SERVO_MODELS = ("ideal",)  # servo models whose wings follow the commands (geometry held)
@@ -48,6 +48,7 @@ class Held:
     command: jax.Array  # (3, B) rad, wing-angle commands
     geometry: Geometry | None  # at the commands (ideal servos); None: at the state's angles (dynamic)
     strip_rows: tuple | None  # the strips' rows g6 = [n, r x n] at that geometry (6 rows)
+    chord_rows: tuple | None  # and along their chords, gc = [c, r x c] (6 rows)
     strip_mass: jax.Array | None  # (21, S, B) their fully wetted body-block added mass (added_mass.held_strip_mass)
 
 
@@ -56,10 +57,10 @@ def hold(p: VehicleParams, k: VehicleConstants, u) -> Held:
     also the geometry at the commands and what follows from it alone (built once per control step)."""
     throttle, command = u
     if p.servo_model not in HELD_SERVO_MODELS:
-        return Held(throttle, command, None, None, None)
+        return Held(throttle, command, None, None, None, None)
     g = geometry(k, command)
     g6, _ = am.strip_rows(g)
-    return Held(throttle, command, g, g6, am.held_strip_mass(k, g6))
+    return Held(throttle, command, g, g6, am.chord_rows(g), am.held_strip_mass(k, g6))
 
 
 def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held: Held, t):
@@ -97,15 +98,14 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)
     section = section_model(p)
     f_n, f_c, m_p, z_dot = section.loads(p, env, k, flow, im.strip_fraction, wag)
-    F = [f_n * g.normal[i] + f_c * g.chord_dir[i] for i in range(3)]
-    M = [m_p * k.pitch[i] for i in range(3)]
     if dynamic:
         F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, wr, cur, section.garrick_suction)
-        F, M = [F_k[i] + F[i] for i in range(3)], [M_k[i] + M[i] for i in range(3)]
+        F = [F_k[i] + f_n * g.normal[i] + f_c * g.chord_dir[i] for i in range(3)]
+        M = [M_k[i] + m_p * k.pitch[i] for i in range(3)]
+        strips, strips_hinge = strip_wrench(k, g, F, M, dynamic)
     else:
         suction = am.held_strip_edge_suction(g, flow, m_n, section.garrick_suction)
-        F = F if suction is None else [F[i] + suction[i] for i in range(3)]
-    strips, strips_hinge = strip_wrench(k, g, F, M, dynamic)
+        strips = held_strip_wrench(k, held.strip_rows, held.chord_rows, f_n, f_c if suction is None else f_c + suction, m_p)
 
     # ---- rotors (they ride on the wings and tilt with them)
     rot, rotor_accel, rot_hinge, _ = rotor_loads(p, env, k, g, held.throttle, w_rot, pos, R, vr, wr, cur, wnd, t,

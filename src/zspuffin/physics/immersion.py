@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .. import environment as envm
-from ..core.rows import dot_rows, lead_sum
+from ..core.rows import contract, dot_rows, lead_sum, project
 from ..core.types import Environment, VehicleParams, pytree
 from . import wetted_share as ws
 
@@ -72,13 +72,13 @@ def immersion(p: VehicleParams, env: Environment, k, g, pos, R, t) -> Immersion:
     attitude ``R`` (rows)."""
     ezr = R[2]
     r, ch, n = g.center, g.chord_dir, g.normal
-    z_s = pos[2] + dot_rows(r, ezr)
-    f_s, d_s = box_fraction(p, z_s, surface_over(env, pos, R, r, z_s, t), k.chord * jnp.abs(dot_rows(ch, ezr)),
-                            k.span * jnp.abs(dot_rows(k.span_ax, ezr)), k.thick * jnp.abs(dot_rows(n, ezr)))
+    z_s = pos[2] + project(r, ezr)
+    f_s, d_s = box_fraction(p, z_s, surface_over(env, pos, R, r, z_s, t), k.chord * jnp.abs(project(ch, ezr)),
+                            k.span * jnp.abs(project(k.span_ax, ezr)), k.thick * jnp.abs(project(n, ezr)))
     f_e, c_e, d_e = ellipsoid_caps(env, k.ell_c, k.ell_semi, pos, R, t)
     v_strip, v_ell = f_s * k.strip_vol, f_e * k.ell_vol
     vol = lead_sum(v_strip) + lead_sum(v_ell)
-    arm = [lead_sum(v_strip * r[i]) + lead_sum(v_ell * c_e[i]) for i in range(3)]
+    arm = [a + lead_sum(v_ell * c_e[i]) for i, a in enumerate(contract(r, v_strip))]
     if k.cell_vol.shape[0] > 0:  # static
         ezc = tuple(c[None] for c in ezr)
         zc = pos[2] + dot_rows(k.cell_c, ezc)

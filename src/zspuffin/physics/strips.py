@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from .. import environment as envm
 from ..components.wing import lag_circulation, paper_averaged_thrust, section_loads
-from ..core.rows import cross_rows, dot_rows, lead_sum
+from ..core.rows import contract, cross_rows, dot_rows, lead_sum, project
 from ..core.types import pytree
 
 
@@ -54,7 +54,8 @@ def strip_flow(env, k, g, f_s, pos, R, v, om, cur, wnd, t, strip_rate=None) -> S
     u_rel = tuple(u_body[i] - v_f[i] for i in range(3))
     u_w = tuple(u_body[i] - cur[i] for i in range(3))
     om_s = om if strip_rate is None else tuple(om[i] + strip_rate * k.axis[i] for i in range(3))
-    return StripFlow(u_rel, u_w, om_s, dot_rows(u_rel, n), dot_rows(u_rel, ch), dot_rows(om_s, k.pitch), strip_rate)
+    adot = project(k.pitch, om) if strip_rate is None else dot_rows(om_s, k.pitch)
+    return StripFlow(u_rel, u_w, om_s, dot_rows(u_rel, n), dot_rows(u_rel, ch), adot, strip_rate)
 
 
 def _flat_plate(p, k, rho, flow):
@@ -103,18 +104,27 @@ class SectionModel:
 
     loads: Callable
     garrick_suction: bool  # replaces the acyclic edge suction of the strips' Kirchhoff terms
+    lagged: bool  # its Wagner states evolve (otherwise their rates are zero)
 
 
 SECTION_MODELS = {
-    "unsteady": SectionModel(circulatory_sections, garrick_suction=True),
-    "quasi-steady": SectionModel(circulatory_sections, garrick_suction=True),
-    "potential": SectionModel(flat_plate_sections, garrick_suction=False),
-    "paper-averaged": SectionModel(paper_averaged_sections, garrick_suction=False),
+    "unsteady": SectionModel(circulatory_sections, garrick_suction=True, lagged=True),
+    "quasi-steady": SectionModel(circulatory_sections, garrick_suction=True, lagged=False),
+    "potential": SectionModel(flat_plate_sections, garrick_suction=False, lagged=False),
+    "paper-averaged": SectionModel(paper_averaged_sections, garrick_suction=False, lagged=False),
 }
 
 
 def section_model(p) -> SectionModel:
     return SECTION_MODELS[p.wing_model]
+
+
+def held_strip_wrench(k, g6, gc, f_n, f_c, m_p):
+    """The body wrench (6 rows) of held strips' loads along their normals (f_n), chords (f_c) and
+    about their pitch axes (m_p), through the strips' rows g6 = [n, r x n], gc = [c, r x c]
+    and [0, pitch] (one matrix product each where the geometry is shared by the batch)."""
+    a, b, c = contract(g6, f_n), contract(gc, f_c), contract(k.pitch, m_p)
+    return [a[i] + b[i] for i in range(3)] + [a[i] + b[i] + c[i - 3] for i in range(3, 6)]
 
 
 def strip_wrench(k, g, F, M, dynamic: bool):

@@ -19,6 +19,7 @@ from jax.sharding import PartitionSpec as P
 
 from ..config import all_cores
 from ..core.types import Environment, State, VehicleParams, complete_state, replace
+from ..physics.derivative import HELD_SERVO_MODELS
 from .engine import Trajectory, check_controller_rate, rollout, run, steps_for
 
 # a chunk's RK4 loop must stay under XLA:CPU's single-function threshold (config.XLA_CPU_BACKEND_OPTIONS,
@@ -26,14 +27,20 @@ from .engine import Trajectory, check_controller_rate, rollout, run, steps_for
 # float32 leave room, but larger chunks ran no faster
 FULL_CHUNK = 32
 FULL_CHUNK_STRIP_BYTES = 32 * 40 * 8  # chunk x strips x bytes per number that fits
+# with held wings (ideal servos) the loop body is smaller (no hinge degrees of freedom, the geometry
+# outside the RK4 loop): 128 vehicles of 26 strips (the passive model) ran 1.5-2 times faster
+# than 32 and no slower than 64; 256 was 30 % slower (session 11)
+HELD_CHUNK = 128
+HELD_CHUNK_STRIP_BYTES = 128 * 26 * 8
 
 
 def full_chunk(p: VehicleParams, dtype) -> int:
-    """Default chunk of rollout_batch: FULL_CHUNK, halved until the chunk's strips fit
-    FULL_CHUNK_STRIP_BYTES."""
+    """Default chunk of rollout_batch: FULL_CHUNK (HELD_CHUNK with ideal servos), halved until the
+    chunk's strips fit FULL_CHUNK_STRIP_BYTES (HELD_CHUNK_STRIP_BYTES)."""
     per = max(p.wings.chord.shape[0], 1) * jnp.dtype(dtype).itemsize
-    chunk = FULL_CHUNK
-    while chunk > 1 and chunk * per > FULL_CHUNK_STRIP_BYTES:
+    held = p.servo_model in HELD_SERVO_MODELS
+    chunk, fits = (HELD_CHUNK, HELD_CHUNK_STRIP_BYTES) if held else (FULL_CHUNK, FULL_CHUNK_STRIP_BYTES)
+    while chunk > 1 and chunk * per > fits:
         chunk //= 2
     return chunk
 

@@ -22,6 +22,7 @@ from ..core.rows import REDUCE_ROWS
 from ..core.types import Controls, Environment, State, VehicleParams, complete_state, pytree
 from ..physics.constants import vehicle_constants
 from ..physics.derivative import HELD_SERVO_MODELS, derivative, from_rows, hold, to_rows
+from ..physics.strips import section_model
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -154,9 +155,26 @@ def healthy_rows(x, env):
     return finite, inside
 
 
+def _moving(p):
+    """Which of the state's parts (``physics.derivative``'s x) can change: held wings keep their
+    angles and rates, and a section model without lag keeps its Wagner states (their rates are
+    zero); RK4 integrates the others only."""
+    held = p.servo_model in HELD_SERVO_MODELS
+    return (True,) * 5 + (not held, not held, section_model(p).lagged)
+
+
 def rk4_rows(p, env, k, x, held, t, dt):
-    """One RK4 step of the batch-last state x, then unit quaternions."""
-    new = rk4_step(lambda xx, tt: derivative(p, env, k, xx, held, tt), x, t, dt)
+    """One RK4 step of the batch-last state x (its parts that can change), then unit quaternions."""
+    moving = _moving(p)
+    keep = lambda full: tuple(a for a, m in zip(full, moving) if m)
+
+    def f(xm, tt):
+        it = iter(xm)
+        full = tuple(next(it) if m else a for a, m in zip(x, moving))
+        return keep(derivative(p, env, k, full, held, tt))
+
+    new = iter(rk4_step(f, keep(x), t, dt))
+    new = tuple(next(new) if m else a for a, m in zip(x, moving))
     qn = new[1] / jnp.sqrt(jnp.sum(new[1] * new[1], axis=0, keepdims=True))
     return (new[0], qn) + new[2:]
 
