@@ -19,8 +19,9 @@ $(STAMP): pyproject.toml
 reproduce: $(STAMP)
 	$(BIN)/zspuffin reproduce --out $(OUT)
 
+# one pytest worker per core; a file's tests stay together (they share compiled functions)
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_passive.py

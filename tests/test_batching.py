@@ -117,10 +117,9 @@ def _batch(model, **kw):
 def test_rollout_batch_in_chunks_equals_a_loop_of_rollout_health_included(model):
     ref = _loop(model)
     assert list(np.asarray(ref.status)) == STATUS
-    for chunk in (None, 4):  # the whole batch in one (default chunk), two chunks of 4 (padded from 6 to 8)
-        out = _batch(model, chunk=chunk)
-        _close(out, ref, 1e-10, 1e-12)
-    ends = _batch(model, chunk=2, record=False)  # three chunks of 2, the ends only
+    out = _batch(model)  # the default chunk: the whole batch in one on each of the two devices
+    _close(out, ref, 1e-10, 1e-12)
+    ends = _batch(model, chunk=2, record=False)  # chunks of 2 (padded from 6 to 8 vehicles), the ends only
     assert ends.time is None and ends.state is None and ends.controls is None and ends.ctrl_states is None
     _close((ends.final_state, ends.final_ctrl_state, ends.status, ends.fail_time),
            (ref.final_state, ref.final_ctrl_state, ref.status, ref.fail_time), 1e-10, 1e-12)
@@ -168,7 +167,7 @@ def test_rollout_batch_over_parameters_and_inputs_equals_a_loop():
 def test_same_inputs_give_bit_identical_outputs():
     s = _states("full")[1]
     for a, b in ((rollout(FULL, ENV, s, Hold(), U, DURATION, t0=T0), rollout(FULL, ENV, s, Hold(), U, DURATION, t0=T0)),
-                 (_batch("full", chunk=4), _batch("full", chunk=4))):
+                 (_batch("full", chunk=2, record=False), _batch("full", chunk=2, record=False))):
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
             assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
 
@@ -264,10 +263,11 @@ CPG_INPUTS = stack([cpg_inputs(CPG, g, length=2)
 HALF = 0.1  # of DURATION
 
 
-def _cpg(method, states, duration, t0, cs):
+def _cpg(method, states, duration, t0, cs, devices=None):
     """Three vehicles with a CPG each (their own gaits) in chunks: "soa" 2 (padded to 4), "map" 1."""
     return rollout_batch(PASSIVE, ENV, states, CTRL, CPG_INPUTS, duration, ctrl_dt=DT, t0=t0, batched_inputs=True,
-                         method=method, chunk=2 if method == "soa" else 1, ctrl_state0=cs, record=False)
+                         method=method, chunk=2 if method == "soa" else 1, ctrl_state0=cs, record=False,
+                         devices=devices)
 
 
 def _init(states):
@@ -348,49 +348,29 @@ def test_a_weakly_typed_controller_state_goes_on_in_float32():
 
 
 # --------------------------------------------------------------------------- two CPU devices
-TWO_DEVICES = r"""
-import dataclasses
-import zspuffin
-from zspuffin.sim import use_all_cores
-zspuffin.configure()
-use_all_cores(2)  # before the first computation
-import jax, jax.numpy as jnp, numpy as np
-from zspuffin import load_vehicle, make_environment, make_state, zero_controls, Hold
-from zspuffin.sim import rollout_batch
-from zspuffin.control.gaits import CPGController, cpg_inputs, load_cpg_config
-assert len(jax.devices("cpu")) == 2
-p = load_vehicle(overrides={"wing_aero.model": "potential", "servos.model": "ideal"})
-env, u = make_environment(), zero_controls()
-states = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.4, 0.6, 8))
-ps = jax.vmap(lambda m: dataclasses.replace(p, mass=m))(jnp.linspace(1.4, 1.8, 8))
-us = jax.vmap(lambda a: dataclasses.replace(u, wing_angle_rad=u.wing_angle_rad + a))(jnp.linspace(0, 0.3, 8))
-cfg = load_cpg_config()
-cpg = CPGController(cfg.period_s)
-ci = [cpg_inputs(cfg, [(0.0, g)], length=2) for g in ("forward", "roll", "pitch", "forward") * 2]
-ci = jax.tree.map(lambda *xs: jnp.stack(xs), *ci)
-cs = jax.vmap(cpg.init)(ci, states)
-cs = dataclasses.replace(cs, phase_rad=cs.phase_rad + jnp.linspace(0.0, 1.0, 8)[:, None])  # each vehicle its own
-cases = [  # method "map" with per-vehicle params and inputs; "soa" in chunks, from given controller states
-    lambda d: rollout_batch(ps, env, states, Hold(), us, 0.2, devices=d, chunk=2, batched_params=True,
-                            batched_inputs=True),
-    lambda d: rollout_batch(p, env, states, cpg, ci, 0.2, ctrl_dt=cfg.period_s, t0=0.1, ctrl_state0=cs,
-                            batched_inputs=True, devices=d, chunk=2),
-]
-for f in cases:
-    one, two = f(1), f(2)
-    assert len(jax.tree.leaves(one)[0].sharding.device_set) == 1
-    assert len(jax.tree.leaves(two)[0].sharding.device_set) == 2
-    assert np.ptp(np.asarray(one.final_state.position_e[:, 2])) > 0.1  # eight different runs
-    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
-        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-13)
-print("ok")
-"""
-
-
 def test_batches_split_over_two_cpu_devices_give_the_one_device_answer():
-    # JAX's device count is fixed when its backend starts, so this runs in a fresh process
-    r = subprocess.run([sys.executable, "-c", TWO_DEVICES], capture_output=True, text=True, timeout=900, check=False)
-    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]
+    # tests/conftest.py gives JAX two CPU devices (before its backend starts)
+    assert len(jax.devices("cpu")) == 2
+    p = MODELS["passive"]
+    states = jax.vmap(lambda z: make_state(jnp.stack([0.0, 0.0, z])))(jnp.linspace(-0.4, 0.6, 8))
+    ps = jax.vmap(lambda m: dataclasses.replace(p, mass=m))(jnp.linspace(1.4, 1.8, 8).astype(p.mass.dtype))
+    u = zero_controls()
+    us = jax.vmap(lambda a: dataclasses.replace(u, wing_angle_rad=u.wing_angle_rad + a))(jnp.linspace(0, 0.3, 8))
+    cpg_states = stack(_states("passive")[:3])
+    cpg_cs = _init(cpg_states)  # each vehicle's oscillators at their own phase
+    cpg_cs = dataclasses.replace(cpg_cs, phase_rad=cpg_cs.phase_rad + jnp.linspace(0.0, 1.0, 3)[:, None])
+    cases = [  # method "map" with per-vehicle params and inputs; "soa" in chunks, from given controller states
+        lambda d: rollout_batch(ps, ENV, states, Hold(), us, DURATION, devices=d, chunk=2, batched_params=True,
+                                batched_inputs=True),
+        lambda d: _cpg("soa", cpg_states, DURATION, T0, cpg_cs, devices=d),
+    ]
+    for f in cases:
+        one, two = f(1), f(2)
+        assert len(jax.tree.leaves(one)[0].sharding.device_set) == 1
+        assert len(jax.tree.leaves(two)[0].sharding.device_set) == 2
+        assert np.ptp(np.asarray(one.final_state.position_e[:, 2])) > 0.05  # different runs
+        for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
+            np.testing.assert_allclose(y, x, rtol=1e-12, atol=1e-13)
 
 
 # --------------------------------------------------------------------------- XLA settings

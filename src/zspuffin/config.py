@@ -164,7 +164,7 @@ def configure(x64: bool = True, cache_dir: str | None = None, tuning: str | None
         before = len(ADDED_XLA_FLAGS)
         _tune_xla_cpu(tuning)
         flags = ADDED_XLA_FLAGS[before:]
-    elif tuning != "0" and not ADDED_XLA_FLAGS:
+    elif tuning != "0" and "xla_backend_extra_options" not in os.environ.get("XLA_FLAGS", ""):
         warnings.warn("zspuffin.configure(): JAX has already run a computation, so zspuffin's XLA:CPU settings "
                       "cannot take effect in this process (call configure() first)", stacklevel=2)
     devices = None
