@@ -15,8 +15,8 @@ potential flow with ideal servos, and the shipped one):
 * a run continued from its final states and controller states (``ctrl_state0``) against one run
   of both durations, and wrong controller states against the ValueError naming them;
 * float32 runs against float64 runs (close, and float32 throughout);
-* a batch split over two CPU devices against the same batch on one (in a fresh process that
-  calls ``use_all_cores(2)`` before its first computation);
+* a batch split over two CPU devices against the same batch on one (tests/conftest.py gives JAX
+  two CPU devices before its first computation);
 * ``zspuffin.configure()``'s XLA flags against what each ``ZSPUFFIN_XLA_TUNING`` value promises.
 
 Durations are short and the (params, environment, duration, controller) combinations are shared

@@ -37,7 +37,7 @@ from jax._src import xla_bridge
 # XLA:CPU runs a while loop whose body touches less than this many bytes as one compiled
 # function (its "small while loop hoisting"); above it, every fused kernel of the body is a
 # separate thunk with its own dispatch cost (~0.1-1 us), which dominates a single vehicle's RK4
-# step and the chunks of zspuffin.batch. The default threshold (1 KiB) leaves the physics loops
+# step and the chunks of zspuffin.sim.rollout_batch. The default threshold (1 KiB) leaves the physics loops
 # out; 8 MiB takes in a single vehicle's loop (~0.2 MB) and a batch chunk of a few hundred
 # vehicles, and leaves large batches to the thunk runtime. The second option (enabled by its
 # presence) runs XLA:CPU's multi-output fusion pass, off by default: sibling and producer-consumer

@@ -32,7 +32,7 @@ circulation when the section stalls.
 
 In the quasi-steady model Q_e = Q; the lifting line still takes its circulation from the
 Wagner states (which then only lag the induced velocity). Non-circulatory loads are not here: they are the strips' added mass, which sits in the
-vehicle's mass matrix (dynamics.py), with its Kirchhoff terms and the Munk moment.
+vehicle's mass matrix (physics/added_mass.py), with its Kirchhoff terms and the Munk moment.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ ATAN_SERIES = tuple((-1.0) ** j / (2 * j + 1) for j in range(8))
 
 
 def atan2(y, x):
-    """atan2(y, x) in vector arithmetic (equal to jnp.arctan2 to round-off, tests/test_speed_paths.py).
+    """atan2(y, x) in vector arithmetic (equal to numpy.arctan2 to round-off, tests/test_numerics.py).
 
     XLA:CPU calls the C library's scalar atan2 for each element; the strips need two angles of
     attack per derivative, and this form (two divisions, a select chain, a short polynomial) is
