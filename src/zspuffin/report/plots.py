@@ -5,22 +5,22 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
+from matplotlib.figure import Figure
+
+# matplotlib's object interface (Figure, not pyplot): no backend is chosen and no global state is
+# touched in the user's process; Figure.savefig renders with the Agg canvas
 
 
-def _figure():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+def _subplots(*args, dpi=110, **kw):
+    fig = Figure(figsize=kw.pop("figsize"), dpi=dpi)
+    return fig, fig.subplots(*args, **kw)
 
 
 def plot_run(columns: dict[str, np.ndarray], out_dir: Path, title: str, extra_groups: dict | None = None,
              events=()) -> list[Path]:
     """One PNG per group of columns; ``extra_groups`` (same form) get the ``(time, label)`` events
     marked as dashed vertical lines."""
-    plt = _figure()
     t = columns["time_s"]
     groups = {
         "position.png": ("Position (inertial, z up)", ["x_m", "y_m", "z_m"], "m"),
@@ -32,7 +32,7 @@ def plot_run(columns: dict[str, np.ndarray], out_dir: Path, title: str, extra_gr
     groups.update(extra_groups or {})
     written = []
     for fname, (label, keys, unit) in groups.items():
-        fig, ax = plt.subplots(figsize=(7, 3.6), dpi=110)
+        fig, ax = _subplots(figsize=(7, 3.6), dpi=110)
         for k in keys:
             ax.plot(t, columns[k], label=k)
         for te, text in (events if fname in marked else ()):
@@ -47,7 +47,6 @@ def plot_run(columns: dict[str, np.ndarray], out_dir: Path, title: str, extra_gr
         fig.tight_layout()
         path = out_dir / fname
         fig.savefig(path)
-        plt.close(fig)
         written.append(path)
     return written
 
@@ -63,9 +62,8 @@ def _mark_events(ax, events, label: bool):
 def plot_cpg_outputs(time, theta, events, path: Path, title: str = "CPG oscillator outputs") -> Path:
     """Paper Fig. 6 style: the three oscillator outputs theta_1..3 (rad) over time, one panel each,
     stacked, with the gait switches ``events`` = ((time s, gait name), ...) dashed and labelled."""
-    plt = _figure()
     t, theta = np.asarray(time), np.asarray(theta)
-    fig, axes = plt.subplots(3, 1, figsize=(8, 6.2), dpi=110, sharex=True)
+    fig, axes = _subplots(3, 1, figsize=(8, 6.2), dpi=110, sharex=True)
     colours = ("tab:blue", "tab:orange", "tab:green")
     for i, ax in enumerate(axes):
         ax.plot(t, theta[:, i], color=colours[i], lw=1.0)
@@ -77,7 +75,6 @@ def plot_cpg_outputs(time, theta, events, path: Path, title: str = "CPG oscillat
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return Path(path)
 
 
@@ -87,12 +84,11 @@ def plot_swimming_attitude(runs: dict, path: Path, steady_from_s: float | None =
     rate (deg/s, right axis) over time. ``runs`` maps a label to a dict with ``time_s``,
     ``pitch_deg``, ``roll_deg`` and ``yaw_rate_dps`` arrays; the start of the steady part (if
     given) is marked."""
-    plt = _figure()
     n = max(len(runs), 1)
     # one yaw-rate scale for all panels (a symmetric test's rounding noise must not fill its panel)
     peak = max([float(np.max(np.abs(r["yaw_rate_dps"]))) for r in runs.values() if len(r["yaw_rate_dps"])] or [0.0])
     rate_lim = max(5.0, 1.1 * peak) if np.isfinite(peak) else 5.0
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 0.6), dpi=110, sharex=True, squeeze=False)
+    fig, axes = _subplots(n, 1, figsize=(8, 2.3 * n + 0.6), dpi=110, sharex=True, squeeze=False)
     axes = axes[:, 0]
     for ax, (label, r) in zip(axes, runs.items()):
         t = np.asarray(r["time_s"])
@@ -119,7 +115,6 @@ def plot_swimming_attitude(runs: dict, path: Path, steady_from_s: float | None =
                    ncol=3, fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(path)
-    plt.close(fig)
     return Path(path)
 
 
@@ -127,18 +122,17 @@ def plot_mission(time, position, speed, mode_index, mode_names, path: Path,
                  title: str = "Mission") -> Path:
     """The blueprint mission: height and distance flown (top), speed (bottom), each supervisor
     mode shaded and named where it begins."""
-    plt = _figure()
     t = np.asarray(time)
     pos = np.asarray(position)
     modes = np.asarray(mode_index).astype(int)
-    fig, (ax_z, ax_v) = plt.subplots(2, 1, figsize=(9.0, 5.6), sharex=True)
+    fig, (ax_z, ax_v) = _subplots(2, 1, figsize=(9.0, 5.6), sharex=True)
     ax_x = ax_z.twinx()
     ax_z.plot(t, pos[:, 2], color="tab:blue", lw=1.4, label="height z (m)")
     ax_x.plot(t, pos[:, 0], color="tab:gray", lw=1.0, ls="--", label="distance x (m)")
     ax_v.plot(t, np.asarray(speed), color="tab:red", lw=1.2)
     starts = np.concatenate([[0], np.nonzero(np.diff(modes))[0] + 1])
     ends = np.concatenate([starts[1:], [len(t) - 1]])
-    colors = plt.get_cmap("tab10")
+    colors = colormaps["tab10"]
     for k, (a, b) in enumerate(zip(starts, ends)):
         for ax in (ax_z, ax_v):
             ax.axvspan(t[a], t[b], color=colors(modes[a] % 10), alpha=0.12, lw=0)
@@ -154,5 +148,4 @@ def plot_mission(time, position, speed, mode_index, mode_names, path: Path,
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
