@@ -179,6 +179,17 @@ class HydroDamping:
 
 
 @pytree
+class SeabedContact:
+    """Penalty contact of the hull with the seabed (the plane z = -water depth), at each hull
+    element's lowest point that is below it: a spring-damper normal force that only pushes, and
+    viscous friction along the bed (physics/seabed_contact.py)."""
+
+    stiffness: jax.Array  # N/m, per contact point
+    damping: jax.Array  # N s/m, per contact point, on the normal speed
+    friction: jax.Array  # N s/m, per contact point, on the speed along the bed
+
+
+@pytree
 class VehicleParams:
     """Everything about one vehicle, in body axes about its CG (built by ``load_vehicle``)."""
 
@@ -196,6 +207,7 @@ class VehicleParams:
     servos: Servos
     wing_aero: WingAero
     vectored_throttle: jax.Array  # -, pilot's throttle stick over the timed part of the vectored run ([calibration])
+    seabed: SeabedContact
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
     water_entry: bool = _static(True)  # compute the entry momentum term (False when entry_momentum = 0)

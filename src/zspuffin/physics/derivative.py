@@ -1,7 +1,8 @@
 """The vehicle's derivative: the equations of motion of docs/model.md, one term per effect.
 
-    (M_RB + M_A) nu_dot = tau_hydrostatic + tau_fuselage + tau_damping + tau_strips + tau_rotors
-                          + tau_entry + tau_servo - C_RB(nu) nu - C_A(nu_r) nu_r - M_A [omega x v_c; 0]
+    (M_RB + M_A) nu_dot = tau_hydrostatic + tau_fuselage + tau_damping + tau_seabed + tau_strips
+                          + tau_rotors + tau_entry + tau_servo - C_RB(nu) nu - C_A(nu_r) nu_r
+                          - M_A [omega x v_c; 0]
 
 with nu = [v_b; omega_b] about the CG and, with dynamic servos, the three wing rates (a 9x9 mass
 matrix; the hinge rates are eliminated first, ``core.linalg.solve_mass_blocks``). The state is
@@ -33,6 +34,7 @@ from .hydrostatics import gravity_and_buoyancy
 from .immersion import immersion
 from .rigid_body import kinematics, rigid_body_coriolis
 from .rotors import rotor_hinge_moments, rotor_loads
+from .seabed_contact import seabed_contact
 from .servos import servo_hinge_torque
 from .strips import held_strip_wrench, section_model, strip_flow, strip_wrench
 from .water_entry import water_entry
@@ -93,6 +95,7 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     M_rigid = M_hull if dynamic else [[M_hull[i][j] + body[(i, j) if i >= j else (j, i)] for j in range(6)]
                                       for i in range(6)]
     tau = [a - b for a, b in zip(tau, am.added_mass_coriolis(M_rigid, nu_r, wr, cur), strict=True)]
+    tau = [a + b for a, b in zip(tau, seabed_contact(p, env, k, pos, R, vr, wr), strict=True)]
 
     # ---- wing strips: the section model's loads (and the strips' own Kirchhoff terms with dynamic servos)
     flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)

@@ -43,6 +43,7 @@ from ..core.types import (
     HullCells,
     HydroDamping,
     Rotors,
+    SeabedContact,
     Servos,
     VehicleParams,
     WingAero,
@@ -166,6 +167,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     # serve both media)
     surge = np.array([drag_factor, 1.0, 1.0, 1.0, 1.0, 1.0])
     damping = HydroDamping(linear=damping.linear * surge, quadratic=damping.quadratic * surge)
+    seabed = _seabed_contact(top.sub("seabed_contact") if "seabed_contact" in raw else None, mass)
     top.done()
 
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)
@@ -184,6 +186,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         servos=Servos(**{k: f(v) for k, v in servos.items()}),
         wing_aero=wing_aero,
         vectored_throttle=f(vectored_throttle),
+        seabed=SeabedContact(**{k: f(v) for k, v in seabed.items()}),
         name=name,
         cell_model=cell_model,
         water_entry=bool(entry_momentum > 0),
@@ -236,6 +239,26 @@ def _mass_properties(sec: _Section):
 
 
 # --------------------------------------------------------------------------- propulsion
+SEABED_SINK_M = 0.002  # m: the default stiffness lets the vehicle's weight in air press one contact this far in
+
+
+def _seabed_contact(sec: _Section | None, mass: float) -> dict:
+    """[seabed_contact]; absent: a stiff, critically damped contact from the vehicle's mass (the
+    weight in air pressing one point SEABED_SINK_M in; damping ratio 1; viscous friction of ten
+    times the mass per second, which stops a vehicle sliding on one point in about 0.1 s): a
+    numerical contact, not a measured one."""
+    g = 9.80665
+    k = mass * g / SEABED_SINK_M
+    default = {"stiffness": k, "damping": 2.0 * math.sqrt(k * mass), "friction": 10.0 * mass}
+    if sec is None:
+        return default
+    out = {"stiffness": float(sec.param("stiffness", "N/m", minimum=0.0)),
+           "damping": float(sec.param("damping", "N s/m", minimum=0.0)),
+           "friction": float(sec.param("friction", "N s/m", minimum=0.0))}
+    sec.done()
+    return out
+
+
 def _battery(sec: _Section):
     out = dict(voltage=float(sec.param("voltage", "V", minimum=0.0, exclusive_min=True)),
                resistance=float(sec.param("resistance", "ohm", minimum=0.0)))
