@@ -9,7 +9,7 @@ from helpers import P, body_dict, load, make_state, puffin_without_losses
 from zspuffin.physics import state_derivative
 from zspuffin.physics.fuselage import fuselage_wrench
 from zspuffin.physics.vehicle import added_mass_of, energy, entry_wrench_of, momentum_e, rigid_body_mass_matrix
-from zspuffin.environment import make_environment
+from zspuffin.environment import make_environment, no_waves
 from zspuffin.sim import Hold, rollout
 from zspuffin.core.types import zero_controls
 
@@ -80,9 +80,10 @@ def test_torque_free_symmetric_top_precesses_at_the_analytic_rate():
 
 def test_lossless_motion_conserves_energy_and_momentum_over_1e5_steps():
     # A submerged ZS-Puffin with no damping, drag or gravity: Kirchhoff's equations with the
-    # full added-mass matrix (Munk moment included) conserve kinetic energy and impulse.
+    # full added-mass matrix (Munk moment included) conserve kinetic energy and impulse. In deep
+    # water: it drifts about 20 m, and the bed (z = -depth) would take energy and impulse.
     p = puffin_without_losses()
-    env = make_environment(gravity=0.0)
+    env = make_environment(gravity=0.0, waves=no_waves(1000.0))
     s = make_state([0, 0, -3.0], (0.2, -0.3, 0.1), velocity=(0.6, 0.1, -0.2), omega=(0.5, -0.8, 0.4))
     u = zero_controls()
     tr = rollout(p, env, s, Hold(), u, 100.0, 1e-3, 1e-1)
