@@ -70,24 +70,18 @@ def symmetric_rows(lower):
 TRIL = [(i, j) for i in range(6) for j in range(i + 1)]  # the 6x6 lower triangle, row by row
 
 
-def _shared(rows, like):
-    """Whether element rows (n, 1) are constants along a batch that ``like`` (n, B) or (B,) has."""
-    r = rows[0]
-    return r.ndim == 2 and r.shape[1] == 1 and jnp.ndim(like) >= 1 and jnp.shape(like)[-1] != 1
-
-
-def project(rows, v):
+def project(rows, v, matmul: bool = False):
     """Per element, its vector (rows (n, B)) dotted with the batch's vector v (rows (B,)): (n, B).
-    Where the elements' vectors are shared by the batch ((n, 1)) this is one matrix product."""
-    if _shared(rows, v[0]):
+    ``matmul``: the elements' vectors are shared by the batch ((n, 1)): one matrix product."""
+    if matmul:
         return jnp.stack([r[:, 0] for r in rows], -1) @ jnp.stack(v)
     return dot_rows(rows, v) if len(rows) == 3 else sum_ordered([rows[j] * v[j] for j in range(len(rows))])
 
 
-def contract(rows, x):
-    """sum over the elements of rows[i] * x ((n, B) each): one row (B,) per row i. Where the rows
-    are shared by the batch ((n, 1)) this is one matrix product."""
-    if _shared(rows, x):
+def contract(rows, x, matmul: bool = False):
+    """sum over the elements of rows[i] * x ((n, B) each): one row (B,) per row i. ``matmul``: the
+    rows are shared by the batch ((n, 1)): one matrix product."""
+    if matmul:
         m = jnp.stack([r[:, 0] for r in rows]) @ x
         return [m[i] for i in range(len(rows))]
     return [lead_sum(r * x) for r in rows]

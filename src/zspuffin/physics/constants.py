@@ -15,11 +15,15 @@ import numpy as np
 
 from ..core.rows import TRIL
 from ..core.types import VehicleParams, pytree
-from .immersion import full_volume
 from .rigid_body import rigid_body_mass_matrix
 
 TRIL_FLAT = np.array([6 * i + j for i, j in TRIL])
 PITCH_TRIL = [(i, j) for i in range(3, 6) for j in range(3, i + 1)]  # entries of the moment block
+
+
+def full_volume(p: VehicleParams):
+    """Displacing volume of the whole vehicle when fully submerged (m^3)."""
+    return jnp.sum(p.hull.volume) + jnp.sum(p.ellipsoids.volume) + jnp.sum(p.wings.volume)
 
 
 def _turning(v0, axis):

@@ -44,6 +44,15 @@ def geometry(k: VehicleConstants, wing_angle) -> Geometry:
         rotor_arm=tuple(k.rotor_arm[0][i] * cr + k.rotor_arm[1][i] * sr for i in range(3)))
 
 
+def shared_by_batch(g: Geometry, batch_row) -> bool:
+    """Whether one geometry (batch axis 1) serves a batch of several vehicles (``batch_row`` (B,)):
+    the products over the strips are then matrix products. Only then: for a geometry per vehicle
+    (dynamic servos) the dots of a few constant matrices cost more than they save (session 11:
+    the full model's batch -12 to -16 % with them)."""
+    c = g.center[0]
+    return c.ndim == 2 and c.shape[1] == 1 and jnp.ndim(batch_row) >= 1 and jnp.shape(batch_row)[-1] > 1
+
+
 def strip_wing_rate(k: VehicleConstants, wing_rate):
     """Each strip's wing rate (S, B) from the three wing rates (3, B); zero for the fixed part."""
     return pick(k.part, wing_rate, 0.0)

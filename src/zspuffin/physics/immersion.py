@@ -14,6 +14,8 @@ import jax.numpy as jnp
 from .. import environment as envm
 from ..core.rows import contract, dot_rows, lead_sum, project
 from ..core.types import Environment, VehicleParams, pytree
+from .constants import full_volume  # noqa: F401  (one of the vehicle's constants)
+from .geometry import shared_by_batch
 from . import wetted_share as ws
 
 
@@ -27,11 +29,6 @@ class Immersion:
     volume: object  # (B,) m^3 submerged
     volume_moment: tuple  # 3 rows (B,) m^4: sum of submerged volume x position (body axes)
     hull_fraction: object  # (B,) volume-weighted wetted share of the whole vehicle
-
-
-def full_volume(p: VehicleParams):
-    """Displacing volume of the whole vehicle when fully submerged (m^3)."""
-    return jnp.sum(p.hull.volume) + jnp.sum(p.ellipsoids.volume) + jnp.sum(p.wings.volume)
 
 
 def box_fraction(p: VehicleParams, z, eta, w0, w1, w2):
@@ -72,13 +69,14 @@ def immersion(p: VehicleParams, env: Environment, k, g, pos, R, t) -> Immersion:
     attitude ``R`` (rows)."""
     ezr = R[2]
     r, ch, n = g.center, g.chord_dir, g.normal
-    z_s = pos[2] + project(r, ezr)
-    f_s, d_s = box_fraction(p, z_s, surface_over(env, pos, R, r, z_s, t), k.chord * jnp.abs(project(ch, ezr)),
-                            k.span * jnp.abs(project(k.span_ax, ezr)), k.thick * jnp.abs(project(n, ezr)))
+    mm = shared_by_batch(g, pos[2])
+    z_s = pos[2] + project(r, ezr, mm)
+    f_s, d_s = box_fraction(p, z_s, surface_over(env, pos, R, r, z_s, t), k.chord * jnp.abs(project(ch, ezr, mm)),
+                            k.span * jnp.abs(project(k.span_ax, ezr, mm)), k.thick * jnp.abs(project(n, ezr, mm)))
     f_e, c_e, d_e = ellipsoid_caps(env, k.ell_c, k.ell_semi, pos, R, t)
     v_strip, v_ell = f_s * k.strip_vol, f_e * k.ell_vol
     vol = lead_sum(v_strip) + lead_sum(v_ell)
-    arm = [a + lead_sum(v_ell * c_e[i]) for i, a in enumerate(contract(r, v_strip))]
+    arm = [a + lead_sum(v_ell * c_e[i]) for i, a in enumerate(contract(r, v_strip, mm))]
     if k.cell_vol.shape[0] > 0:  # static
         ezc = tuple(c[None] for c in ezr)
         zc = pos[2] + dot_rows(k.cell_c, ezc)

@@ -27,6 +27,7 @@ from .. import environment as envm
 from ..components.wing import lag_circulation, paper_averaged_thrust, section_loads
 from ..core.rows import contract, cross_rows, dot_rows, lead_sum, project
 from ..core.types import pytree
+from .geometry import shared_by_batch
 
 
 @pytree
@@ -54,7 +55,7 @@ def strip_flow(env, k, g, f_s, pos, R, v, om, cur, wnd, t, strip_rate=None) -> S
     u_rel = tuple(u_body[i] - v_f[i] for i in range(3))
     u_w = tuple(u_body[i] - cur[i] for i in range(3))
     om_s = om if strip_rate is None else tuple(om[i] + strip_rate * k.axis[i] for i in range(3))
-    adot = project(k.pitch, om) if strip_rate is None else dot_rows(om_s, k.pitch)
+    adot = project(k.pitch, om, shared_by_batch(g, om[0])) if strip_rate is None else dot_rows(om_s, k.pitch)
     return StripFlow(u_rel, u_w, om_s, dot_rows(u_rel, n), dot_rows(u_rel, ch), adot, strip_rate)
 
 
@@ -119,11 +120,16 @@ def section_model(p) -> SectionModel:
     return SECTION_MODELS[p.wing_model]
 
 
+def shared_by_batch_rows(rows, x) -> bool:
+    return rows[0].ndim == 2 and rows[0].shape[1] == 1 and x.ndim == 2 and x.shape[1] > 1
+
+
 def held_strip_wrench(k, g6, gc, f_n, f_c, m_p):
     """The body wrench (6 rows) of held strips' loads along their normals (f_n), chords (f_c) and
     about their pitch axes (m_p), through the strips' rows g6 = [n, r x n], gc = [c, r x c]
     and [0, pitch] (one matrix product each where the geometry is shared by the batch)."""
-    a, b, c = contract(g6, f_n), contract(gc, f_c), contract(k.pitch, m_p)
+    mm = shared_by_batch_rows(g6, f_n)
+    a, b, c = contract(g6, f_n, mm), contract(gc, f_c, mm), contract(k.pitch, m_p, mm)
     return [a[i] + b[i] for i in range(3)] + [a[i] + b[i] + c[i - 3] for i in range(3, 6)]
 
 

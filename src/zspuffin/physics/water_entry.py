@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from .. import environment as envm
 from ..core.rows import contract, cross_rows, dot_rows, lead_sum, matrows, project
 from .added_mass import water_scale
+from .geometry import shared_by_batch
 
 
 def entering_rates(env, k, g, im, pos, R, v, om, t):
@@ -21,7 +22,7 @@ def entering_rates(env, k, g, im, pos, R, v, om, t):
     ezr = R[2]
     v_up, spin_up = dot_rows(v, ezr), cross_rows(ezr, om)
     r = g.center
-    zd_s = v_up + project(r, spin_up)
+    zd_s = v_up + project(r, spin_up, shared_by_batch(g, v_up))
     zd_e = v_up + dot_rows(k.ell_c, tuple(c[None] for c in spin_up))
     if env.waves.amplitude.shape[0] > 0:  # static
         zd_s = zd_s - envm.surface_elevation_rate(env, pos[0] + dot_rows(r, R[0]), pos[1] + dot_rows(r, R[1]), t)
@@ -36,14 +37,15 @@ def water_entry(p, env, k, g, im, pos, R, v, om, nu_r, t, g6, gh=None, strip_rat
     ``gh`` and wing rates ``strip_rate`` (dynamic servos), hinge moments (3 rows; else None)."""
     scale = water_scale(env)
     r_s, r_e = entering_rates(env, k, g, im, pos, R, v, om, t)
-    gnu = project(g6, nu_r)
-    enu = project(k.pitch, nu_r[3:])
+    mm = shared_by_batch(g, v[0])
+    gnu = project(g6, nu_r, mm)
+    enu = project(k.pitch, nu_r[3:], mm)
     if strip_rate is not None:
         gnu, enu = gnu + gh * strip_rate, enu + k.eh * strip_rate
     a = scale * r_s * k.m_n * gnu
     b = scale * r_s * k.i_p * enu
     ell_m = lead_sum(matrows(k.ell_am6, nu_r).reshape((-1, 6) + a.shape[1:]) * (scale * r_e)[:, None])
-    ga, pb = contract(g6, a), contract(k.pitch, b)
+    ga, pb = contract(g6, a, mm), contract(k.pitch, b, mm)
     ent = [ga[i] + (pb[i - 3] if i >= 3 else 0.0) + ell_m[i] for i in range(6)]
     body = [-p.entry_momentum * ent[i] for i in range(6)]
     if strip_rate is None:
