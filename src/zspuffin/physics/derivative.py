@@ -28,7 +28,7 @@ from . import added_mass as am
 from . import environment_flow
 from .constants import VehicleConstants, vehicle_constants
 from .fuselage import fuselage_wrench
-from .geometry import Geometry, geometry, rotor_wing_rate, strip_wing_rate
+from .geometry import Geometry, geometry, rotor_wing_rate, shared_by_batch, strip_wing_rate
 from .hull_damping import hull_damping
 from .hydrostatics import gravity_and_buoyancy
 from .immersion import immersion
@@ -108,7 +108,8 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
         strips, strips_hinge = strip_wrench(k, g, F, M, dynamic)
     else:
         suction = am.held_strip_edge_suction(g, flow, m_n, section.garrick_suction)
-        strips = held_strip_wrench(k, held.strip_rows, held.chord_rows, f_n, f_c if suction is None else f_c + suction, m_p)
+        strips = held_strip_wrench(k, held.strip_rows, held.chord_rows, f_n, f_c if suction is None else f_c + suction, m_p,
+                                   shared_by_batch(g, vr[0]))
 
     # ---- rotors (they ride on the wings and tilt with them)
     rot, rotor_accel, rot_hinge, _ = rotor_loads(p, env, k, g, held.throttle, w_rot, pos, R, vr, wr, cur, wnd, t,

@@ -120,16 +120,11 @@ def section_model(p) -> SectionModel:
     return SECTION_MODELS[p.wing_model]
 
 
-def shared_by_batch_rows(rows, x) -> bool:
-    return rows[0].ndim == 2 and rows[0].shape[1] == 1 and x.ndim == 2 and x.shape[1] > 1
-
-
-def held_strip_wrench(k, g6, gc, f_n, f_c, m_p):
+def held_strip_wrench(k, g6, gc, f_n, f_c, m_p, matmul: bool):
     """The body wrench (6 rows) of held strips' loads along their normals (f_n), chords (f_c) and
     about their pitch axes (m_p), through the strips' rows g6 = [n, r x n], gc = [c, r x c]
-    and [0, pitch] (one matrix product each where the geometry is shared by the batch)."""
-    mm = shared_by_batch_rows(g6, f_n)
-    a, b, c = contract(g6, f_n, mm), contract(gc, f_c, mm), contract(k.pitch, m_p, mm)
+    and [0, pitch] (``matmul``: one matrix product each, the geometry shared by the batch)."""
+    a, b, c = contract(g6, f_n, matmul), contract(gc, f_c, matmul), contract(k.pitch, m_p, matmul)
     return [a[i] + b[i] for i in range(3)] + [a[i] + b[i] + c[i - 3] for i in range(3, 6)]
 
 

@@ -13,6 +13,7 @@ from . import added_mass as am
 from .constants import vehicle_constants
 from .geometry import geometry, rotor_wing_rate, strip_wing_rate
 from .immersion import Immersion, immersion
+from .rigid_body import rigid_body_mass_matrix
 from .rotors import RotorOutputs, rotor_loads
 from .strips import section_model, strip_flow, strip_wrench
 from .water_entry import water_entry
@@ -49,10 +50,6 @@ def added_mass_of(p: VehicleParams, env: Environment, state: State, t=0.0):
     hull = am.hull_added_mass(k, env, im.ellipsoid_fraction)
     M = symmetric_rows({ij: body[ij] + hull[ij[0]][ij[1]] for ij in TRIL})
     return jnp.stack([jnp.stack(row) for row in M])
-
-
-def rigid_body_mass_matrix(p: VehicleParams):
-    return vehicle_constants(p, nb=0).rigid
 
 
 def energy(p: VehicleParams, env: Environment, state: State, t=0.0):
