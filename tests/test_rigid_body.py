@@ -55,7 +55,7 @@ def test_added_mass_scales_with_the_wetted_fraction():
     p = sphere_vehicle(0.05, 0.5, cell=0.005)
     env = make_environment()
     m = lambda z: float(added_mass_of(p, env, make_state([0, 0, z]))[2, 2])
-    assert m(0.5) == 0.0
+    assert m(0.5) == 0.0  # the hull's air loads are the fuselage's aerodynamic coefficients
     assert m(0.0) == pytest.approx(0.5 * m(-1.0), rel=1e-6)
 
 

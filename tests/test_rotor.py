@@ -157,7 +157,10 @@ def test_hover_thrust_accelerates_the_vehicle_by_its_net_force():
     env = make_environment()
     u = Controls(wing_angle_rad=jnp.array([np.pi / 2, np.pi / 2, 0.0]), throttle=jnp.ones(2))
     s = types.make_state([0.0, 0.0, 50.0], rotor_speed=tuple(np.asarray(w)), wing_angle=u.wing_angle_rad)  # servos there
-    d = state_derivative(P, env, s, u, 0.0)
+    # without the wing strips' added mass in air (a thousandth of the wet one, which couples the
+    # thrust's pitch moment into the linear accelerations), the vehicle is a rigid body
+    p = load_vehicle(overrides={"added_mass.wing_3d_factor": 0.0})
+    d = state_derivative(p, env, s, u, 0.0)
     np.testing.assert_allclose(d.velocity_b, [0.0, 0.0, float(jnp.sum(thrust)) / float(P.mass) - env.gravity], atol=1e-9)
     np.testing.assert_allclose(d.rotor_speed, 0.0, atol=1e-6)  # already at its steady speed
     # counter-rotating: the reaction torques cancel, the thrusts' roll moments cancel

@@ -6,8 +6,13 @@ Body level (hull ellipsoids, Fossen 2011 eqs. 6.43, 10.1; NOTES.md item 1):
     C_A(nu_r) nu_r = [omega x p1; omega x p2 + v_r x p1],  [p1; p2] = M_A nu_r
 
 (the v_r x p1 part is the Munk moment; the last term is the uniform current's rate in body axes).
-Each element is scaled by its wetted share and by rho_water / 1000 (the coefficients are stored
-per 1000 kg/m^3).
+The coefficients are stored per 1000 kg/m^3. The hull's are scaled by rho_water / 1000 and its
+wetted shares: in air the fuselage's aerodynamic coefficients ([aero], ``fuselage``) carry the
+air's loads on the hull, its Munk moment included (at 15 m/s the air's Munk moment on the hull is
+as large as the water's at 0.5 m/s), so the hull has no air added mass here. The strips' are scaled
+by the density of the fluid around them, rho_air + wetted share (rho_water - rho_air)
+(``fluid_scale``): a foil's non-circulatory loads in air (Theodorsen's) need them, and their
+Munk couple is the section model's (``kutta_corrections``).
 
 The strips that move with the body (all of them with ideal servos, the wings held) are part of
 this rigid body: their added mass joins the hull's in these terms. Where the wings turn relative
@@ -16,7 +21,8 @@ to the body (dynamic servos), each strip has its own:
 Strip level (a rigid flat plate with fluid impulse P = m_n w n, H = I_p alpha_dot p about its
 mid-chord): Kirchhoff's equations in the strip's frame give the loads F = -m_n (w' n + w omega_s
 x n), M = -m_n w (u x n) - omega_s x H. The m_n g . nu' part of w' is in the mass matrix; the rest
-(kappa) is a load here. The strip's rows g9 = [n, r x n, h_g] and e9 = [0, p, h_e] have one hinge
+(kappa) is a load here. Section models whose circulation obeys the Kutta condition take two parts
+of these acyclic loads out (``kutta_corrections``). The strip's rows g9 = [n, r x n, h_g] and e9 = [0, p, h_e] have one hinge
 entry each (every strip rides on one wing), so the hinge block of the 9x9 mass matrix is diagonal.
 """
 
@@ -28,8 +34,19 @@ from ..core.rows import TRIL, cross_rows, dot_rows, lead_sum, sum_ordered, symme
 from .constants import PITCH_TRIL
 
 
+def fluid_scale(env, wetted_share):
+    """The density of the fluid around elements with these wetted shares, per 1000 kg/m^3 (the
+    stored coefficients' density)."""
+    return (env.rho_air + wetted_share * (env.rho_water - env.rho_air)) / 1000.0
+
+
 def water_scale(env):
-    return env.rho_water / 1000.0  # stored coefficients are per 1000 kg/m^3
+    return env.rho_water / 1000.0
+
+
+def entry_scale(env):
+    """d(fluid_scale)/d(wetted share): the added mass an element gains per unit share it wets."""
+    return (env.rho_water - env.rho_air) / 1000.0
 
 
 def hull_added_mass(k, env, ellipsoid_fraction):
@@ -49,40 +66,50 @@ def added_mass_coriolis(M, nu_r, omega, current_b):
 
 
 def strip_added_masses(k, env, strip_fraction):
-    """Wetted normal added mass m_n (S, B) kg and pitch added inertia I_p (S, B) kg m^2 of the strips."""
-    scale = water_scale(env)
-    return scale * strip_fraction * k.m_n, scale * strip_fraction * k.i_p
+    """Normal added mass m_n (S, B) kg and pitch added inertia I_p (S, B) kg m^2 of the strips in
+    the fluid around them."""
+    scale = fluid_scale(env, strip_fraction)
+    return scale * k.m_n, scale * k.i_p
 
 
-def strip_kirchhoff_loads(k, g, flow, m_n, i_p, omega, current_b, garrick_suction: bool):
+def strip_kirchhoff_loads(k, g, flow, m_n, i_p, omega, current_b):
     """Kirchhoff's added-mass loads on each strip (force and moment, 3 rows (S, B) each), except
-    the mass-matrix part. ``garrick_suction``: the section model has Garrick's leading-edge
-    suction, which replaces the acyclic edge suction (the chordwise part of -m_n w omega_s x n)."""
+    the mass-matrix part."""
     n, th = g.normal, flow.strip_rate
     wn_w = dot_rows(flow.u_water, n)
     kappa = dot_rows(n, cross_rows(omega, current_b))
     if th is not None:
         kappa = th * (dot_rows(cross_rows(k.axis, n), flow.u_water) + dot_rows(n, cross_rows(flow.omega_strip, g.arm))) + kappa
     on = cross_rows(flow.omega_strip, n)
-    f_t = tuple(-(m_n * wn_w) * on[i] for i in range(3))
-    F = [-(m_n * kappa) * n[i] + f_t[i] for i in range(3)]
-    if garrick_suction:
-        ftc = dot_rows(f_t, g.chord_dir)
-        F = [F[i] - ftc * g.chord_dir[i] for i in range(3)]
+    F = [-(m_n * kappa) * n[i] - (m_n * wn_w) * on[i] for i in range(3)]
     un, op = cross_rows(flow.u_water, n), cross_rows(flow.omega_strip, k.pitch)
     M = [-(m_n * wn_w) * un[i] - (i_p * flow.pitch_rate) * op[i] for i in range(3)]
     return F, M
 
 
-def held_strip_edge_suction(g, flow, m_n, garrick_suction: bool):
-    """With the wings held, the strips' Kirchhoff terms are in the body-level ones (the strips move
-    with the body); what a section model with Garrick's suction takes out of them per strip is the
-    acyclic edge suction, the chordwise part of -m_n w omega x n: returned as a force along each
-    strip's chord (S, B), or None."""
-    if not garrick_suction:
-        return None
-    on = cross_rows(flow.omega_strip, g.normal)
-    return (m_n * dot_rows(flow.u_water, g.normal)) * dot_rows(on, g.chord_dir)
+def kutta_corrections(k, g, flow, m_n):
+    """What a section whose circulation obeys the Kutta condition changes in its strip's acyclic
+    (Kirchhoff) loads: a force along the chord (S, B) and a moment about the pitch axis (S, B), to
+    be added to the section's loads.
+
+    * The acyclic edge suction, the chordwise part of -m_n w omega_s x n, is taken out: Garrick's
+      leading-edge suction replaces it (``components.wing``).
+    * The Munk couple's part about the pitch axis, -m_n w (u x n) . p, is taken out: with the Kutta
+      condition the steady moment about mid-chord is (c/4) L, which the polar's lift at the quarter
+      chord already gives; both together would count it twice (a steady centre of pressure at the
+      leading edge in water). The polar's moment then holds at any incidence.
+    * Theodorsen's non-circulatory moment about mid-chord, -m_n U (c/4) alpha_dot (U the chordwise
+      speed, alpha_dot the nose-up pitch rate), is added: with the circulatory lift at the quarter
+      chord of the upwash Q at the three-quarter chord, it completes Theodorsen's moment (the
+      -I_p alpha_ddot part is in the mass matrix).
+
+    The velocities are the strip's relative to the water (as in the Kirchhoff terms).
+    """
+    mw = m_n * dot_rows(flow.u_water, g.normal)
+    suction = mw * dot_rows(cross_rows(flow.omega_strip, g.normal), g.chord_dir)
+    u_chord = dot_rows(flow.u_water, g.chord_dir)
+    moment = mw * dot_rows(cross_rows(flow.u_water, g.normal), k.pitch) - (0.25 * k.chord) * m_n * u_chord * flow.pitch_rate
+    return suction, moment
 
 
 def strip_rows(g):
@@ -113,14 +140,14 @@ def strip_mass_blocks(k, env, m_n, strip_fraction, g6, gh=None, held_mass=None):
     (6 x 3 rows) and the hinge diagonal (3 rows). ``held_mass``: ``held_strip_mass`` of a held
     geometry (the same sums; with one geometry for the whole batch, a matrix product)."""
     if held_mass is not None:
-        scale = water_scale(env)
+        scale = fluid_scale(env, strip_fraction)
         if held_mass.shape[-1] == 1:  # static: one geometry for the batch
-            m = (scale * held_mass[..., 0]) @ strip_fraction
+            m = held_mass[..., 0] @ scale
         else:
-            m = scale * lead_sum(jnp.moveaxis(held_mass * strip_fraction[None], 1, 0))
+            m = lead_sum(jnp.moveaxis(held_mass * scale[None], 1, 0))
         return {ij: m[e] for e, ij in enumerate(TRIL)}, None, None
     mg = [m_n * g6[i] for i in range(6)]
-    pm = (water_scale(env) * k.pitch_mass) @ strip_fraction  # (18, B)
+    pm = k.pitch_mass @ fluid_scale(env, strip_fraction)  # (18, B)
     body = {ij: lead_sum(mg[ij[0]] * g6[ij[1]]) for ij in TRIL}
     for e, ij in enumerate(PITCH_TRIL):
         body[ij] = body[ij] + pm[e]

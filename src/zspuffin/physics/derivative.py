@@ -36,7 +36,7 @@ from .rigid_body import kinematics, rigid_body_coriolis
 from .rotors import rotor_hinge_moments, rotor_loads
 from .seabed_contact import seabed_contact
 from .servos import servo_hinge_torque
-from .strips import held_strip_wrench, section_model, strip_flow, strip_wrench
+from .strips import held_strip_wrench, section_loads_of, strip_flow, strip_wrench
 from .water_entry import water_entry
 
 HELD_SERVO_MODELS = ("ideal",)  # servo models whose wings follow the commands (geometry held)
@@ -99,17 +99,14 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
 
     # ---- wing strips: the section model's loads (and the strips' own Kirchhoff terms with dynamic servos)
     flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)
-    section = section_model(p)
-    f_n, f_c, m_p, z_dot = section.loads(p, env, k, flow, im.strip_fraction, wag)
+    f_n, f_c, m_p, z_dot = section_loads_of(p, env, k, g, flow, im.strip_fraction, wag, m_n)
     if dynamic:
-        F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, wr, cur, section.garrick_suction)
+        F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, wr, cur)
         F = [F_k[i] + f_n * g.normal[i] + f_c * g.chord_dir[i] for i in range(3)]
         M = [M_k[i] + m_p * k.pitch[i] for i in range(3)]
         strips, strips_hinge = strip_wrench(k, g, F, M, dynamic)
     else:
-        suction = am.held_strip_edge_suction(g, flow, m_n, section.garrick_suction)
-        strips = held_strip_wrench(k, held.strip_rows, held.chord_rows, f_n, f_c if suction is None else f_c + suction, m_p,
-                                   shared_by_batch(g, vr[0]))
+        strips = held_strip_wrench(k, held.strip_rows, held.chord_rows, f_n, f_c, m_p, shared_by_batch(g, vr[0]))
 
     # ---- rotors (they ride on the wings and tilt with them)
     rot, rotor_accel, rot_hinge, _ = rotor_loads(p, env, k, g, held.throttle, w_rot, pos, R, vr, wr, cur, wnd, t,

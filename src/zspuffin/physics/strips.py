@@ -27,6 +27,7 @@ from .. import environment as envm
 from ..components.wing import lag_circulation, paper_averaged_thrust, section_loads
 from ..core.rows import contract, cross_rows, dot_rows, lead_sum, project
 from ..core.types import pytree
+from .added_mass import kutta_corrections
 from .geometry import shared_by_batch
 
 
@@ -104,20 +105,32 @@ class SectionModel:
     states)``."""
 
     loads: Callable
-    garrick_suction: bool  # replaces the acyclic edge suction of the strips' Kirchhoff terms
+    kutta: bool  # its circulation obeys the Kutta condition (added_mass.kutta_corrections apply)
     lagged: bool  # its Wagner states evolve (otherwise their rates are zero)
 
 
 SECTION_MODELS = {
-    "unsteady": SectionModel(circulatory_sections, garrick_suction=True, lagged=True),
-    "quasi-steady": SectionModel(circulatory_sections, garrick_suction=True, lagged=False),
-    "potential": SectionModel(flat_plate_sections, garrick_suction=False, lagged=False),
-    "paper-averaged": SectionModel(paper_averaged_sections, garrick_suction=False, lagged=False),
+    "unsteady": SectionModel(circulatory_sections, kutta=True, lagged=True),
+    "quasi-steady": SectionModel(circulatory_sections, kutta=True, lagged=False),
+    "potential": SectionModel(flat_plate_sections, kutta=False, lagged=False),
+    "paper-averaged": SectionModel(paper_averaged_sections, kutta=False, lagged=False),
 }
 
 
 def section_model(p) -> SectionModel:
     return SECTION_MODELS[p.wing_model]
+
+
+def section_loads_of(p, env, k, g, flow, f_s, wagner, m_n):
+    """The vehicle's section model's loads (f_n, f_c, m_p, Wagner rates), with its Kutta condition's
+    changes to the strips' acyclic loads (``added_mass.kutta_corrections``) where it has one;
+    m_n: the strips' normal added mass (S, B)."""
+    section = section_model(p)
+    f_n, f_c, m_p, z_dot = section.loads(p, env, k, flow, f_s, wagner)
+    if section.kutta:
+        d_c, d_p = kutta_corrections(k, g, flow, m_n)
+        f_c, m_p = f_c + d_c, m_p + d_p
+    return f_n, f_c, m_p, z_dot
 
 
 def held_strip_wrench(k, g6, gc, f_n, f_c, m_p, matmul: bool):

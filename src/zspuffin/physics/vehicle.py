@@ -15,7 +15,7 @@ from .geometry import geometry, rotor_wing_rate, strip_wing_rate
 from .immersion import Immersion, immersion
 from .rigid_body import rigid_body_mass_matrix
 from .rotors import RotorOutputs, rotor_loads
-from .strips import section_model, strip_flow, strip_wrench
+from .strips import section_loads_of, strip_flow, strip_wrench
 from .water_entry import water_entry
 
 
@@ -108,9 +108,8 @@ def wing_loads(p: VehicleParams, env: Environment, state: State, nu_dot, t=0.0):
     th = strip_wing_rate(k, state.wing_rate)
     flow = strip_flow(env, k, g, im.strip_fraction, state.position_e, R, v, om, cur, wnd, t, th)
     m_n, i_p = am.strip_added_masses(k, env, im.strip_fraction)
-    section = section_model(p)
-    F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, om, cur, section.garrick_suction)
-    f_n, f_c, m_p, z_dot = section.loads(p, env, k, flow, im.strip_fraction, state.wagner.T)
+    F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, om, cur)
+    f_n, f_c, m_p, z_dot = section_loads_of(p, env, k, g, flow, im.strip_fraction, state.wagner.T, m_n)
     F = [F_k[i] + f_n * g.normal[i] + f_c * g.chord_dir[i] for i in range(3)]
     M = [M_k[i] + m_p * k.pitch[i] for i in range(3)]
     body, hinge = strip_wrench(k, g, F, M, dynamic=True)

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from .. import environment as envm
 from ..core.rows import contract, cross_rows, dot_rows, lead_sum, matrows, project
-from .added_mass import water_scale
+from .added_mass import entry_scale, water_scale
 from .geometry import shared_by_batch
 
 
@@ -35,7 +35,7 @@ def entering_rates(env, k, g, im, pos, R, v, om, t):
 def water_entry(p, env, k, g, im, pos, R, v, om, nu_r, t, g6, gh=None, strip_rate=None):
     """Generalised force of water entry: body wrench (6 rows) and, with the strips' hinge entries
     ``gh`` and wing rates ``strip_rate`` (dynamic servos), hinge moments (3 rows; else None)."""
-    scale = water_scale(env)
+    scale = entry_scale(env)  # the strips' added mass gained per share wetted (the hull's: water_scale)
     r_s, r_e = entering_rates(env, k, g, im, pos, R, v, om, t)
     mm = shared_by_batch(g, v[0])
     gnu = project(g6, nu_r, mm)
@@ -44,7 +44,7 @@ def water_entry(p, env, k, g, im, pos, R, v, om, nu_r, t, g6, gh=None, strip_rat
         gnu, enu = gnu + gh * strip_rate, enu + k.eh * strip_rate
     a = scale * r_s * k.m_n * gnu
     b = scale * r_s * k.i_p * enu
-    ell_m = lead_sum(matrows(k.ell_am6, nu_r).reshape((-1, 6) + a.shape[1:]) * (scale * r_e)[:, None])
+    ell_m = lead_sum(matrows(k.ell_am6, nu_r).reshape((-1, 6) + a.shape[1:]) * (water_scale(env) * r_e)[:, None])
     ga, pb = contract(g6, a, mm), contract(k.pitch, b, mm)
     ent = [ga[i] + (pb[i - 3] if i >= 3 else 0.0) + ell_m[i] for i in range(6)]
     body = [-p.entry_momentum * ent[i] for i in range(6)]
