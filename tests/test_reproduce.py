@@ -56,7 +56,14 @@ def test_results_json_structure(short_run):
             elif isinstance(v, float):
                 assert math.isfinite(v), f"{name}{path}"
         assert set(ex["table"]) <= set(ex["metrics"])
-        assert set(ex["table"].values()) <= {"calibration", "prediction", "check"}
+        assert set(ex["table"].values()) <= {"calibration", "prediction", "check", "unsteady"}
+        st = ex["steadiness"]
+        if "steady_window_s" in ex["metrics"]:  # a steady part: how steady it was
+            assert {"steady", "pitch_drift_dps", "depth_drift_mps", "speed_drift_mps2"} <= set(st), name
+            predictions = {k for k, v in ex["table"].items() if v in ("prediction", "unsteady")}
+            assert {ex["table"][k] for k in predictions} <= {"prediction" if st["steady"] else "unsteady"}, name
+        else:
+            assert st is None, name
         assert (out / name / "trajectory.csv").stat().st_size > 1000
         assert json.loads((out / name / "summary.json").read_text())["metrics"] == ex["metrics"]
     # measured figures: exactly the calibration targets, nothing else
@@ -69,7 +76,8 @@ def test_results_json_structure(short_run):
         for metric in ex["measured"]:
             assert ex["table"][metric] == "calibration"
     assert res["experiments"]["flapping-test1"]["measured"] == {"mean_speed_mps": 0.29}
-    assert res["experiments"]["flapping-test1"]["table"]["pitch_range_deg"] == "prediction"
+    f1 = res["experiments"]["flapping-test1"]
+    assert f1["table"]["pitch_range_deg"] == ("prediction" if f1["steadiness"]["steady"] else "unsteady")
     assert res["experiments"]["drop"]["kind"] == "check"
     # trim rows
     assert len(res["trim"]) == 1 and res["trim"][0]["airspeed_mps"] == 24.0
@@ -79,10 +87,14 @@ def test_results_json_structure(short_run):
     recorded = "record_fitted_to" in (read_vehicle_toml().get("calibration") or {})
     assert cal["calibrated"] is recorded
     assert cal["status"] == ("calibrated" if recorded else "not calibrated")
-    assert set(cal["targets"]) == {t.name for t in targets}
-    f1 = next(t.name for t in targets if t.scenario == "flapping-test1")
-    assert cal["targets"][f1]["simulated"] == res["experiments"]["flapping-test1"]["metrics"]["mean_speed_mps"]
-    assert not cal["targets"][next(t.name for t in targets if t.scenario == "vectored-propulsion")]["ran"]
+    by_name = {t["name"]: t for t in cal["targets"]}
+    assert set(by_name) == {t.name for t in targets}  # one entry per figure fitted to
+    for t in targets:
+        assert (by_name[t.name]["value"], by_name[t.name]["unit"], by_name[t.name]["source"]) == (t.value, t.unit, t.source)
+    f1 = by_name[next(t.name for t in targets if t.scenario == "flapping-test1")]
+    assert f1["simulated"] == res["experiments"]["flapping-test1"]["metrics"]["mean_speed_mps"]
+    assert f1["steady"] == res["experiments"]["flapping-test1"]["steadiness"]["steady"]
+    assert not by_name[next(t.name for t in targets if t.scenario == "vectored-propulsion")]["ran"]
     # the run's context
     run = res["run"]
     assert run["machine"]["cpu_count"] >= 1 and run["versions"]["jax"] and run["date"]

@@ -68,3 +68,21 @@ def test_out_of_bounds_run_keeps_its_trajectory_up_to_the_failure():
     z = np.asarray(r.states.position_e)[:, 2]
     assert len(z) == round((r.fail_time - 0.01) / 0.01) + 1
     assert z.min() >= 0.3  # all recorded states are inside the bounds
+
+
+def test_steadiness_flags_a_drift_and_passes_an_oscillation_about_a_steady_state():
+    from zspuffin.scenarios import STEADY_PITCH_CHANGE_DEG, steadiness
+    t = np.linspace(5.0, 20.0, 1501)
+    wobble = 3.0 * np.sin(2 * np.pi * 2.4 * t)  # a flapping vehicle's pitch: large, periodic
+    still = steadiness(t, 2.0 + wobble, 0.03 + 0.002 * np.sin(15 * t), 0.36 + 0.02 * np.sin(15 * t))
+    assert still["steady"] and abs(still["pitch_drift_dps"]) < 0.02
+    # a dive: pitch 14 -> 56 deg and depth 0 -> 2.6 m over the window (what flapping test 2 did)
+    dive = steadiness(t, 14.0 + 42.0 * (t - 5) / 15 + wobble, 2.6 * (t - 5) / 15, np.full_like(t, 0.24))
+    assert not dive["steady"]
+    assert dive["pitch_drift_dps"] == pytest.approx(42.0 / 15, rel=0.01)
+    assert dive["depth_drift_mps"] == pytest.approx(2.6 / 15, rel=1e-6)
+    # each limit on its own: just inside and just outside
+    slope = STEADY_PITCH_CHANGE_DEG / 15
+    assert steadiness(t, 0.99 * slope * t, 0 * t, 0 * t + 0.3)["steady"]
+    assert not steadiness(t, 1.01 * slope * t, 0 * t, 0 * t + 0.3)["steady"]
+    assert not steadiness(t, 0 * t, 0 * t, 0.3 * (1 + 0.06 * (t - 5) / 15))["steady"]

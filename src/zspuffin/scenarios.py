@@ -209,12 +209,43 @@ def _percentile_spread(a):
     return float(np.percentile(a, 95) - np.percentile(a, 5))
 
 
+# A steady part is steady when the linear drift fitted to it would change each quantity, over the
+# whole window, by less than these limits: otherwise its means describe a drift, not a state.
+STEADY_PITCH_CHANGE_DEG = 2.0  # about the resolution of the paper's attitude figures read by eye
+STEADY_DEPTH_CHANGE_M = 0.10  # a quarter of the vehicle's 0.4 m height: it holds its depth band
+STEADY_SPEED_CHANGE = 0.05  # of the mean speed: the speed metric's own tolerance (a 5 % figure)
+
+
+def _drift(t, x):
+    """Slope of the least-squares line through x(t) (units of x per second)."""
+    tc = t - t.mean()
+    return float(np.dot(tc, x - x.mean()) / max(float(np.dot(tc, tc)), 1e-300))
+
+
+def steadiness(t, pitch_deg, depth_m, speed_mps) -> dict:
+    """How steady a window is: the fitted drifts of pitch (deg/s), depth (m/s, positive sinking) and
+    horizontal speed (m/s^2), the changes they make over the window, and ``steady`` if each change is
+    inside its limit (STEADY_*)."""
+    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    dp, dd, ds = _drift(t, pitch_deg), _drift(t, depth_m), _drift(t, speed_mps)
+    mean_speed = float(np.mean(speed_mps))
+    change = {"pitch_change_deg": dp * span, "depth_change_m": dd * span,
+              "speed_change_fraction": ds * span / mean_speed if mean_speed > 0 else float("inf")}
+    steady = (abs(change["pitch_change_deg"]) <= STEADY_PITCH_CHANGE_DEG
+              and abs(change["depth_change_m"]) <= STEADY_DEPTH_CHANGE_M
+              and abs(change["speed_change_fraction"]) <= STEADY_SPEED_CHANGE)
+    return {"steady": bool(steady), "pitch_drift_dps": dp, "depth_drift_mps": dd, "speed_drift_mps2": ds, **change,
+            "limits": {"pitch_change_deg": STEADY_PITCH_CHANGE_DEG, "depth_change_m": STEADY_DEPTH_CHANGE_M,
+                       "speed_change_fraction": STEADY_SPEED_CHANGE}}
+
+
 def swim_metrics(steady_from_s: float, distance_m: float | None = None, yaw: bool = False):
     """Metrics of a swimming run over its steady part: from ``steady_from_s`` to the end, or the
     second half of a run too short for that. Speed is horizontal speed over ground; attitude
     ranges are 5th-95th percentile spreads; with ``yaw`` also the mean yaw rate and the frequency
     of the largest peak of the yaw-rate spectrum (mean removed); with ``distance_m`` the time to
-    cover that distance from the start of the steady part."""
+    cover that distance from the start of the steady part. ``steadiness`` says whether the steady
+    part is one (``steadiness``)."""
     def metrics(p, env, time, states: State, controls, final) -> dict:
         t = np.asarray(time)
         t0 = steady_from_s if t[-1] > steady_from_s else 0.5 * (t[0] + t[-1])
@@ -223,9 +254,11 @@ def swim_metrics(steady_from_s: float, distance_m: float | None = None, yaw: boo
         eul, R = attitude_of(np.asarray(states.quat_be)[w])
         v_e = np.einsum("nij,nj->ni", R, np.asarray(states.velocity_b)[w])
         eul = np.degrees(eul)
+        speed = np.linalg.norm(v_e[:, :2], axis=-1)
         out = {
             "steady_window_s": [float(t[w][0]), float(t[w][-1])],
-            "mean_speed_mps": float(np.linalg.norm(v_e[:, :2], axis=-1).mean()),
+            "steadiness": steadiness(t[w], eul[:, 1], -pos[:, 2], speed),
+            "mean_speed_mps": float(speed.mean()),
             "pitch_mean_deg": float(eul[:, 1].mean()), "pitch_range_deg": _percentile_spread(eul[:, 1]),
             "roll_mean_deg": float(eul[:, 0].mean()), "roll_range_deg": _percentile_spread(eul[:, 0]),
             "heading_change_deg": float(eul[-1, 2] - eul[0, 2]),

@@ -54,6 +54,7 @@ class Target:
     value: float
     unit: str
     duration: float | None  # s, None: the scenario's own
+    source: str = "paper"  # the measured figure's source (its vehicle-file-style entry)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,7 +88,8 @@ def _targets_from_dict(raw, file):
         value = float(sec.param("measured", unit, minimum=0.0, exclusive_min=True))
         duration = float(sec.param("duration", "s", minimum=CONTROL_STEP_S)) if "duration" in sec.table else None
         sec.done()
-        targets.append(Target(name, scenario, metric, value, unit, duration))
+        source = entry.get("source", "-") if isinstance(entry, dict) else "-"
+        targets.append(Target(name, scenario, metric, value, unit, duration, source))
     for name, sec in top.sub("parameters").subsections():
         path = sec.string("path")
         lo, hi = float(sec.param("lower", "-")), float(sec.param("upper", "-"))

@@ -71,7 +71,8 @@ def summary(res: RunResult) -> dict:
             "omega_b_radps": np.asarray(f.omega_b),
             "rotor_speed_radps": np.asarray(f.rotor_speed),
         },
-        "metrics": res.metrics,
+        "metrics": {k: v for k, v in res.metrics.items() if k != "steadiness"},
+        "steadiness": res.metrics.get("steadiness"),  # of the steady part (scenarios.steadiness), if it has one
         **({"error": res.error} if res.error is not None else {}),
         "settings": res.settings,
     })

@@ -173,11 +173,15 @@ def table_metrics(name: str, metrics: dict) -> list[str]:
     return [k for k, v in metrics.items() if isinstance(v, bool) or (k.startswith("t_") and k.endswith("_s"))]
 
 
-def metric_kind(name: str, metric: str, measured: dict) -> str:
+def metric_kind(name: str, metric: str, measured: dict, steadiness: dict | None = None) -> str:
+    """calibration, check, prediction, or unsteady: a metric of a steady part that was not steady
+    (``scenarios.steadiness``) is no prediction."""
     if metric in measured:
         return "calibration"
     if name in CHECKS or metric in CONTROLLER_CHECKS:
         return "check"
+    if steadiness is not None and not steadiness["steady"]:
+        return "unsteady"
     return "prediction"
 
 
@@ -201,15 +205,16 @@ def calibration_section(vehicle, targets, parameters, experiments: dict, duratio
         entry = node if isinstance(node, dict) else {"value": node}
         params[p.name] = {"path": p.path, "value": entry.get("value"), "unit": entry.get("unit"),
                           "source": entry.get("source"), "note": entry.get("note"), "bounds": [p.lower, p.upper]}
-    tgt = {}
+    tgt = []
     for t in targets:
         ex = experiments.get(t.scenario)
         sim = ex["metrics"].get(t.metric) if ex is not None else None
         ok = isinstance(sim, (int, float)) and not isinstance(sim, bool) and math.isfinite(sim)
-        tgt[t.name] = {"scenario": t.scenario, "metric": t.metric, "measured": t.value, "unit": t.unit,
-                       "simulated": sim if ok else None,
-                       "residual": (sim - t.value) / t.value if ok else None,
-                       "ran": ex is not None}
+        st = ex.get("steadiness") if ex is not None else None
+        tgt.append({"name": t.name, "value": t.value, "unit": t.unit, "source": t.source, "scenario": t.scenario,
+                    "metric": t.metric, "simulated": sim if ok else None,
+                    "residual": (sim - t.value) / t.value if ok else None, "ran": ex is not None,
+                    "steady": None if st is None else st["steady"]})
     out = {"status": "calibrated" if calibrated else "not calibrated", "calibrated": calibrated,
            "vehicle": str(vehicle) if vehicle is not None else f"{default_vehicle_path().name} (built-in)",
            "record": record, "parameters": params, "targets": tgt}
@@ -279,6 +284,13 @@ def print_table(results: dict, stream=None):
         flag = "" if r["status"] == "ok" else f"  [{r['status']}]"
         print(f"{r['experiment']:<{w[0]}}  {r['metric']:<{w[1]}}  {fmt(r['simulated']):>10}  {fmt(r['measured']):>9}  "
               f"{r['kind']}{flag}", file=stream)
+    steady = {n: ex["steadiness"] for n, ex in results["experiments"].items() if ex.get("steadiness")}
+    if steady:
+        print("\nsteady parts (the changes the fitted drifts make over each window; unsteady runs are no predictions):",
+              file=stream)
+        for n, st in steady.items():
+            print(f"  {n:<{w[0]}}  {'steady' if st['steady'] else 'UNSTEADY':<8}  pitch {st['pitch_change_deg']:+7.2f} deg"
+                  f"  depth {st['depth_change_m']:+7.3f} m  speed {100 * st['speed_change_fraction']:+6.1f} %", file=stream)
 
 
 def print_timing(results: dict, stream=None):
@@ -342,7 +354,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
             "kind": "check" if name in CHECKS else "experiment", "description": SCENARIOS[name].description,
             "computed_over": COMPUTED_OVER.get(name, "see the scenario's metric code"), "metrics": {},
             "measured": {t.metric: t.value for t in targets if t.scenario == name}, "table": {}, "status": "ok",
-            "sim_time_s": None, "run_time_s": 0.0, "outputs_time_s": 0.0, "wall_time_s": 0.0}
+            "steadiness": None, "sim_time_s": None, "run_time_s": 0.0, "outputs_time_s": 0.0, "wall_time_s": 0.0}
     figure_data = {}
 
     def run_one(name):
@@ -352,6 +364,7 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
             res = run_scenario(name, duration=duration, vehicle=vehicle, shared=shared_template)
             bad = _finite_problems(res.metrics)
             entry["metrics"] = _clean(res.metrics)
+            entry["steadiness"] = entry["metrics"].pop("steadiness", None)
             entry["sim_time_s"] = float(res.time[-1] - res.time[0])
             if "steady_window_s" in entry["metrics"]:
                 a, b = entry["metrics"]["steady_window_s"]
@@ -435,7 +448,8 @@ def reproduce(out, scenarios=None, duration: float | None = None, vehicle=None, 
                 if entry["status"] == "ok":
                     entry["status"] = f"error writing the outputs: {type(e).__name__}: {e}"
         entry["wall_time_s"] = entry["run_time_s"] + entry["outputs_time_s"]
-        entry["table"] = {m: metric_kind(name, m, entry["measured"]) for m in table_metrics(name, entry["metrics"])}
+        entry["table"] = {m: metric_kind(name, m, entry["measured"], entry["steadiness"])
+                          for m in table_metrics(name, entry["metrics"])}
         for m in entry["measured"]:  # a calibration figure is always in the table, even if the run lost it
             entry["table"].setdefault(m, "calibration")
         if entry["status"] != "ok":

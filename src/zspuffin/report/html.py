@@ -21,7 +21,7 @@ table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.9em; }
 th, td { border: 1px solid #d0d0d0; padding: 0.25em 0.6em; text-align: left; vertical-align: top; }
 th { background: #f2f2f2; } td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 tr.failed td { background: #fde8e8; } .kind-calibration { color: #8a4b00; font-weight: 600; }
-.kind-prediction { color: #0b5394; } .kind-check { color: #555; }
+.kind-prediction { color: #0b5394; } .kind-check { color: #555; } .kind-unsteady { color: #b00020; }
 .note { color: #555; font-size: 0.9em; } .bad { color: #b00020; font-weight: 600; } .good { color: #1b7f3b; }
 figure { margin: 1.2em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.9em; color: #444; } code { font-size: 0.95em; }
@@ -31,6 +31,8 @@ KIND_TEXT = {
     "calibration": "calibration target (a parameter was fitted to it, or is to be)",
     "prediction": "prediction (nothing was adjusted towards a paper figure)",
     "check": "check (physics or controller sanity, no paper figure)",
+    "unsteady": "unsteady: the run drifted through its steady part (see its steadiness), so the figure describes a "
+                "drift, not a prediction",
 }
 
 FIGURE_CAPTIONS = {
@@ -66,6 +68,15 @@ def _td(text, num=False, cls=None) -> str:
     return f'<td class="{c}">{text}</td>' if c else f"<td>{text}</td>"
 
 
+def _steadiness_text(st) -> str:
+    if st is None:
+        return ""
+    return (f"; {'steady' if st['steady'] else 'UNSTEADY'}: over the window the fitted drifts change the pitch by "
+            f"{st['pitch_change_deg']:+.2f} deg, the depth by {st['depth_change_m']:+.3f} m and the speed by "
+            f"{100 * st['speed_change_fraction']:+.1f} % (limits {st['limits']['pitch_change_deg']:g} deg, "
+            f"{st['limits']['depth_change_m']:g} m, {100 * st['limits']['speed_change_fraction']:g} %)")
+
+
 def _results_section(results) -> str:
     rows, classes = [], []
     for name, ex in results["experiments"].items():
@@ -78,7 +89,7 @@ def _results_section(results) -> str:
                 _td(_fmt(ex["metrics"].get(metric)), num=True),
                 _td(_fmt(ex["measured"].get(metric)), num=True),
                 _td(escape(kind), cls=f"kind-{kind}"),
-                _td(escape(ex["computed_over"]) if first else "", cls="note"),
+                _td(escape(ex["computed_over"] + _steadiness_text(ex.get("steadiness"))) if first else "", cls="note"),
                 _td(escape(ex["status"]) if first else "", cls=None if ex["status"] == "ok" else "bad"),
             ])
             classes.append(None if ex["status"] == "ok" else "failed")
@@ -114,16 +125,20 @@ def _calibration_section(cal) -> str:
         parts.append("<p>Calibration parameters (the only ones that may be fitted to the paper's figures), as the "
                      "vehicle file has them:</p>")
         parts.append(_table(["parameter", "vehicle-file path", "value", "source", "bounds", "note"], prm))
-    tg = [[_td(f"<code>{escape(n)}</code>"), _td(escape(f"{t['scenario']} {t['metric']}")),
-           _td(_fmt(t.get("measured")) + " " + escape(str(t.get("unit") or "")), num=True),
+    steady_text = {True: "steady", False: "UNSTEADY", None: "&ndash;"}
+    tg = [[_td(f"<code>{escape(t['name'])}</code>"), _td(escape(f"{t['scenario']} {t['metric']}")),
+           _td(_fmt(t.get("value")) + " " + escape(str(t.get("unit") or "")), num=True),
+           _td(escape(str(t.get("source") or ""))),
            _td(_fmt(t.get("simulated")), num=True),
            _td(f"{t['residual']:+.1%}" if isinstance(t.get("residual"), (int, float)) else
-               ("&ndash;" if t.get("ran") else "not run"), num=True)]
-          for n, t in (cal.get("targets") or {}).items()]
+               ("&ndash;" if t.get("ran") else "not run"), num=True),
+           _td(steady_text[t.get("steady")], cls=None if t.get("steady") is not False else "bad")]
+          for t in (cal.get("targets") or [])]
     if tg:
-        parts.append("<p>Targets (the paper's calibration figures) and this run's residual, "
+        parts.append("<p>Targets (the figures the parameters were fitted to) and this run's residual, "
                      "(simulated &minus; measured) / measured:</p>")
-        parts.append(_table(["target", "scenario and metric", "measured", "simulated", "residual"], tg))
+        parts.append(_table(["target", "scenario and metric", "measured", "source", "simulated", "residual",
+                             "run"], tg))
     return "".join(parts)
 
 
