@@ -22,6 +22,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 from regression_cases import OUT_FILE, run_cases  # noqa: E402
 
 if __name__ == "__main__":
+    import zspuffin
+
+    zspuffin.configure(cpu_devices=2)  # as tests/conftest.py: float64, the test suite's devices
     arrays = run_cases()
     np.savez_compressed(OUT_FILE, **arrays)
     print(f"wrote {OUT_FILE}: {len(arrays)} arrays")

@@ -27,7 +27,7 @@ from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_in
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
 from .core.frames import attitude_of
 from .core.types import Controls, Environment, State, VehicleParams, make_state, zero_controls
-from .physics.vehicle import immersion_of
+from .physics.vehicle import immersion_of, rotor_outputs
 from .sim import Hold
 
 SETTLE_SPEED = 0.01  # m/s: below this (and SETTLE_RATE) the vehicle counts as at rest
@@ -55,6 +55,7 @@ class Scenario:
     metrics: Callable[..., dict]  # (params, env, time, states, controls, final_state) -> dict
     controller_report: Callable[..., ControllerReport] | None = None  # (inputs, time, ctrl_states)
     combine: Callable[[dict], dict] | None = None  # the metrics and the controller report's -> final metrics
+    mount: str = "free"  # "fixed": the body is held on a test stand (VehicleParams.mount)
 
 
 def level_state(p: VehicleParams, z_cg: float) -> State:
@@ -463,6 +464,26 @@ FLAPPING_TESTS = (  # (scenario, gait, description): the paper's flapping tests,
 )
 
 
+STATIC_THRUST_HEIGHT_M = 10.0  # the stand stands well clear of the water
+
+
+def _static_thrust_state(p, env):
+    return level_state(p, STATIC_THRUST_HEIGHT_M)
+
+
+def _full_throttle(p):
+    return Controls(wing_angle_rad=jnp.zeros(3), throttle=jnp.ones(p.rotors.diameter.shape[0]))
+
+
+def static_thrust_metrics(p, env, time, states: State, controls, final) -> dict:
+    """The rotors' thrust, speed and the pack's voltage at the end of the run (on the stand)."""
+    last = jax.tree.map(lambda a: a[-1], controls)
+    _, _, out = rotor_outputs(p, env, final, last, float(np.asarray(time)[-1]))
+    return {"total_thrust_n": float(np.sum(np.asarray(out.thrust))),
+            "rotor_speed_rpm": float(np.mean(np.asarray(final.rotor_speed)) * 60 / (2 * np.pi)),
+            "battery_voltage_v": float(np.asarray(out.battery_voltage))}
+
+
 def _flapping_scenario(name, gait, description):
     schedule = ((0.0, gait),)
     return Scenario(name, f"floating at the surface, the CPG flaps the wings: {description}", 20.0, _floating_state,
@@ -494,6 +515,9 @@ SCENARIOS: dict[str, Scenario] = {
                  8.0, _hover_state, Supervisor(),
                  lambda p: supervisor_inputs(exit_inputs(p, FLIGHT), hover_time=1.0, start_mode="hover"),
                  water_entry_metrics, supervisor_report),
+        Scenario("static-thrust", "on a test stand in still air, both rotors at full throttle (wings at zero, thrust "
+                 "along x_b) for 3 s: the rotors' static thrust at the pack's loaded voltage",
+                 3.0, _static_thrust_state, Hold(), _full_throttle, static_thrust_metrics, mount="fixed"),
         *[_flapping_scenario(*spec) for spec in FLAPPING_TESTS],
         Scenario("blueprint", "the paper's Fig. 1 mission: vertical take-off from a platform, a level-flight leg, "
                  "back to hover and into the water, flapping-wing swimming, belly-sitter water exit, climb away",

@@ -102,6 +102,9 @@ def _targets_from_dict(raw, file):
         top.fail("targets", "no targets")
     if not 1 <= len(params) <= MAX_PARAMETERS:
         top.fail("parameters", f"{len(params)} parameters; fit between 1 and {MAX_PARAMETERS}")
+    if len(params) > len(targets):
+        top.fail("parameters", f"{len(params)} parameters for {len(targets)} target figure(s): no more fitted "
+                 "parameters than figures (the fit would not be identifiable)")
     return targets, params
 
 
@@ -175,9 +178,12 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
         why = "; ".join(f"{k}: {failures.get(k, 'no value')}" for k in failed)
         raise CalibrationError(f"the runs of target(s) {', '.join(failed)} fail at the fitted parameters "
                                f"{dict(zip((p.name for p in params), map(float, sol.x)))} ({why}): nothing was written")
+    ident = identifiability(sol.jac, [p.name for p in params])
     report = {
-        "parameters": {p.name: {"path": p.path, "start": float(s), "fitted": float(v), "bounds": [p.lower, p.upper]}
+        "parameters": {p.name: {"path": p.path, "start": float(s), "fitted": float(v), "bounds": [p.lower, p.upper],
+                                "standard_error": ident["standard_error"][p.name]}
                        for p, s, v in zip(params, x0, sol.x)},
+        "identifiability": ident,
         "targets": {t.name: {"scenario": t.scenario, "metric": t.metric, "measured": t.value, "model": float(m),
                              "residual": float((m - t.value) / t.value)} for t, m in zip(targets, final)},
         "evaluations": int(sol.nfev), "converged": bool(sol.success), "message": str(sol.message),
@@ -189,6 +195,29 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
             fitted = {k: v["fitted"] for k, v in report["parameters"].items()}
             raise CalibrationError(f"fitted {fitted}, but {out} cannot be written: {e}") from None
     return report
+
+
+# The paper's figures carry no stated uncertainty: each is taken as known to this relative standard
+# deviation (a mean of a few timed runs, a bench reading) for the fitted values' standard errors.
+FIGURE_RELATIVE_SD = 0.05
+
+
+def identifiability(jac, names) -> dict:
+    """Standard errors and correlations of the fitted values from the Jacobian of the relative
+    residuals at the fit (J; cov = s^2 (J^T J)^-1 with s = FIGURE_RELATIVE_SD), and the
+    Jacobian's condition number: a large one, or a correlation near +-1, means the figures do not
+    fix the parameters separately."""
+    J = np.atleast_2d(np.asarray(jac, float))
+    sv = np.linalg.svd(J, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    cov = FIGURE_RELATIVE_SD**2 * np.linalg.pinv(J.T @ J)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    return {"figure_relative_sd": FIGURE_RELATIVE_SD, "condition_number": cond,
+            "standard_error": {n: float(e) for n, e in zip(names, se)},
+            "correlation": {a: {b: float(corr[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)},
+            "jacobian": {n: [float(x) for x in J[:, i]] for i, n in enumerate(names)}}
 
 
 def write_calibrated(vehicle, out, report: dict):
@@ -204,7 +233,11 @@ def write_calibrated(vehicle, out, report: dict):
     record = [f'record_date = "{date}"', f'record_fitted_to = "{fitted_to}"',
               'record_parameters = "' + "; ".join(f"{p['path']} = {p['fitted']!r}" for p in report["parameters"].values()) + '"',
               'record_residuals = "' + "; ".join(f"{k}: model {t['model']:.4g}, residual {t['residual']:+.3%}"
-                                                 for k, t in report["targets"].items()) + '"']
+                                                 for k, t in report["targets"].items()) + '"',
+              'record_standard_errors = "' + "; ".join(
+                  f"{p['path']} +- {p['standard_error']:.3g}" for p in report["parameters"].values())
+              + f" (each figure known to {100 * FIGURE_RELATIVE_SD:g} %; Jacobian condition number "
+              + f"{report['identifiability']['condition_number']:.3g})" + '"']
     lines = _append_to_section(lines, "calibration", record)
     Path(out).write_text("\n".join(lines) + "\n")
 

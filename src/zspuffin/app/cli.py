@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from .. import scenarios
+from ..analysis.foil import foil
 from ..analysis.trim import trim_sweep
 from ..components.rotor import static_table
 from ..config import configure
@@ -66,11 +67,28 @@ def _parser():
                          description="Fit at most three named vehicle parameters (bounded least squares, SciPy) to "
                                      "the targets file's measured scenario figures and write a calibrated vehicle file "
                                      "(fitted values with source = calibrated, and a record of what was fitted to what).")
-    cal.add_argument("--targets", default=None, metavar="FILE", help="targets TOML (default: the paper's two calibration figures)")
+    cal.add_argument("--targets", default=None, metavar="FILE", help="targets TOML (default: the paper's three calibration figures)")
     _vehicle_options(cal, None, "vehicle TOML file to start from (default: the built-in)")
     cal.add_argument("--out", default="zs_puffin_calibrated.toml", metavar="FILE", help="calibrated vehicle file to write")
     cal.add_argument("--max-evals", type=int, default=40, metavar="N", help="most residual evaluations (default 40)")
     cal.add_argument("--json", default=None, metavar="FILE", help="also write the fit report as JSON")
+    fo = sub.add_parser("foil", help="one wing alone in a uniform stream: mean and harmonic loads, centre of pressure",
+                        description="Tow one wing of the vehicle (its strips only, on a test stand) at --speed through "
+                                    "still water or air, held at --alpha or pitching about its hinge as the CPG's "
+                                    "sinusoid (--offset + --amplitude sin(2 pi --frequency t)) on the vehicle's servo "
+                                    "model, through the vehicle's own section model. Prints and writes the mean and "
+                                    "first harmonics of thrust, lift and the moment about the hinge, the hinge moment "
+                                    "the servo holds, the achieved stroke, and for a held wing its centre of pressure.")
+    fo.add_argument("wing", help="W1, W2 or W3")
+    fo.add_argument("--medium", default="water", choices=("water", "air"), help="default: water")
+    fo.add_argument("--speed", type=float, default=0.3, metavar="U", help="towing speed, m/s (default 0.3)")
+    fo.add_argument("--alpha", type=float, default=0.0, metavar="DEG", help="held hinge angle, deg (default 0)")
+    fo.add_argument("--depth", type=float, default=1.0, metavar="M", help="mid-chord depth in water, m (default 1)")
+    fo.add_argument("--frequency", type=float, default=0.0, metavar="HZ", help="pitching frequency (default 0: held)")
+    fo.add_argument("--amplitude", type=float, default=0.0, metavar="RAD", help="pitching amplitude (default 0)")
+    fo.add_argument("--offset", type=float, default=None, metavar="RAD", help="mean commanded angle (default: --alpha)")
+    _vehicle_options(fo, "override a vehicle-file parameter; repeatable")
+    fo.add_argument("--json", default=None, metavar="FILE", help="also write the results as JSON")
     rep = sub.add_parser("reproduce", help="run the paper's experiments; results.json, figures and report.html",
                          description="Run every experiment scenario of the paper (and the extra checks) in one process, "
                                      "a level-flight trim sweep, the paper-style figures and a self-contained HTML "
@@ -112,6 +130,8 @@ def main(argv=None) -> int:
         return _calibrate(args)
     if args.command == "reproduce":
         return _reproduce(args)
+    if args.command == "foil":
+        return _foil(args)
 
     out = Path(args.out)
     for option, problem in (("--out", writable_folder(out)),  # before the run, so that no simulation is lost
@@ -262,6 +282,46 @@ def _trim(args) -> int:
     return 0
 
 
+def _foil(args) -> int:
+    problem = writable_file(Path(args.json)) if args.json else None
+    if problem:
+        print(f"zspuffin: error: --json {args.json}: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        p = load_vehicle(args.vehicle, dict(parse_override(t) for t in args.overrides))
+        res = foil(p, args.wing, args.medium, args.speed, args.alpha, args.depth, args.frequency, args.amplitude,
+                   args.offset)
+    except (ValueError, VehicleFileError) as e:
+        print(f"zspuffin: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except RuntimeError as e:
+        print(f"zspuffin: error: {e}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    where = f"{res['depth_m']:g} m deep" if res["medium"] == "water" else "in air"
+    print(f"{res['wing']} towed at {res['speed_mps']:g} m/s {where} ({res['section_model']} sections, "
+          f"{res['servo_model']} servo), {res['duration_s']:.2f} s")
+    for key in ("thrust_n", "lift_n", "moment_n_m", "hinge_moment_n_m"):
+        v = res[key]
+        if isinstance(v, dict):
+            harm = ", ".join(f"{a:.4g}" for a in v["harmonics"])
+            print(f"  {key:<18} mean {v['mean']:+.4g}   harmonics at f, 2f, 3f: {harm}")
+        else:
+            print(f"  {key:<18} {v:+.4g}")
+    if "achieved_stroke_rad" in res:
+        print(f"  achieved stroke    {res['achieved_stroke_rad']:.4g} rad of {res['amplitude_rad']:.4g} commanded "
+              f"(offset {res['achieved_offset_rad']:+.4g} rad)")
+    else:
+        cp = res["center_of_pressure_chord"]
+        print(f"  center_of_pressure_chord {'-' if cp is None else f'{cp:.4f}'} (from the leading edge, in chords)")
+    if args.json:
+        try:
+            Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+        except OSError as e:
+            print(f"zspuffin: error: cannot write {args.json}: {e.strerror or e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    return 0
+
+
 def _calibrate(args) -> int:
     if args.max_evals < 1:
         print(f"zspuffin: error: --max-evals {args.max_evals}: must be at least 1", file=sys.stderr)
@@ -289,10 +349,18 @@ def _calibrate(args) -> int:
         print(f"zspuffin: error: cannot write {e.filename or out}: {e.strerror or e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for name, p in report["parameters"].items():
-        print(f"  {name} ({p['path']}): {p['start']:.4g} -> {p['fitted']:.4g}   bounds {p['bounds']}")
+        print(f"  {name} ({p['path']}): {p['start']:.4g} -> {p['fitted']:.4g} +- {p['standard_error']:.2g}   "
+              f"bounds {p['bounds']}")
     for name, t in report["targets"].items():
         print(f"  {name}: measured {t['measured']:.4g}, model {t['model']:.4g} ({t['residual']:+.2%})  "
               f"[{t['scenario']} {t['metric']}]")
+    ident = report["identifiability"]
+    names = list(report["parameters"])
+    worst = max((abs(ident["correlation"][a][b]), a, b) for i, a in enumerate(names) for b in names[i + 1:]) \
+        if len(names) > 1 else None
+    print(f"  identifiability: Jacobian condition number {ident['condition_number']:.3g}"
+          + (f", largest correlation {worst[0]:.2f} ({worst[1]}, {worst[2]})" if worst else "")
+          + f"; standard errors for figures known to {100 * ident['figure_relative_sd']:g} %")
     print(f"  {report['evaluations']} evaluations; {report['message']}; wrote {out}")
     if args.json:
         try:

@@ -47,7 +47,7 @@ from .runner import ConfigError, run_scenario, status_message
 # The paper's experiments (issue 5), then the blueprint mission when it exists, then checks of
 # the physics that the paper has no experiment for.
 EXPERIMENTS = ("water-exit", "vectored-propulsion", "flapping-test1", "flapping-test2", "flapping-yaw-x1",
-               "flapping-yaw-x2", "cpg-transitions")
+               "flapping-yaw-x2", "cpg-transitions", "static-thrust")
 BLUEPRINT = "blueprint"
 CHECKS = ("drop", "release-submerged", "water-entry")
 FLAPPING = ("flapping-test1", "flapping-test2", "flapping-yaw-x1", "flapping-yaw-x2")
@@ -63,6 +63,7 @@ TABLE_METRICS = {
     "flapping-yaw-x2": SWIM + ("yaw_rate_mean_dps", "yaw_rate_peak_hz"),
     "cpg-transitions": ("max_theta_jump_rad", "theta_jump_bound_rad", "max_theta_rate_jump_rad_s",
                         "theta_rate_jump_bound_rad_s", "within_bounds", "max_abs_roll_deg", "max_abs_pitch_deg"),
+    "static-thrust": ("total_thrust_n", "rotor_speed_rpm", "battery_voltage_v"),
     "drop": ("submerged_volume_m3", "weight_equivalent_volume_m3", "cb_above_cg_m", "settle_time_s"),
     "release-submerged": ("submerged_volume_m3", "weight_equivalent_volume_m3", "settle_time_s", "max_cg_height_m"),
     "water-entry": ("final_submerged_volume_m3", "weight_equivalent_volume_m3", "min_cg_height_m", "final_speed_mps"),
@@ -76,6 +77,7 @@ COMPUTED_OVER = {
     "vectored-propulsion": "steady part, from 3 s (after the throttle ramp, the dive and the level-off) to the end",
     **{n: "steady part, from 5 s (CPG amplitude built up, speed settled) to the end" for n in FLAPPING},
     "cpg-transitions": "whole run (step-to-step changes of the CPG outputs, around each gait switch and overall)",
+    "static-thrust": "final state, after 3 s at full throttle on the stand (the rotors at their steady speed)",
     "drop": "final state; settle time over the whole run",
     "release-submerged": "final state; settle time over the whole run",
     "water-entry": "final state; lowest CG height over the whole run",
@@ -104,7 +106,7 @@ SHARED_COMPILATION = (SUPERVISED,)
 # start the costliest first (a family's first is ranked by the family's total)
 EXPECTED_S = {"water-exit": 22.0, "vectored-propulsion": 1.0, "flapping-test1": 1.5, "flapping-test2": 1.5,
               "flapping-yaw-x1": 1.5, "flapping-yaw-x2": 1.5, "cpg-transitions": 1.5, "blueprint": 6.0,
-              "water-entry": 1.5, "drop": 2.0, "release-submerged": 2.0, "trim": 5.0}
+              "water-entry": 1.5, "drop": 2.0, "release-submerged": 2.0, "static-thrust": 6.0, "trim": 5.0}
 
 
 def compile_families(names) -> list[list[str]]:

@@ -179,6 +179,8 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         raise ConfigError(str(e.args[0])) from None
     veh_over, env_set, sim_set = split_overrides(list(overrides))
     params = load_vehicle(vehicle, veh_over)
+    if sc.mount != params.mount:  # a test stand holds the body
+        params = dataclasses.replace(params, mount=sc.mount)
     try:
         env = build_environment(env_set)
     except ConfigError:

@@ -152,13 +152,15 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         quadratic=damp_sec.param("quadratic", "N s^2/m^2, N m s^2", (6,), minimum=0.0),
     )
     damp_sec.done()
-    # named calibration parameters (zspuffin calibrate fits them; absent: drag factor 1, half throttle)
-    drag_factor, vectored_throttle = 1.0, VECTORED_THROTTLE_DEFAULT
+    # named calibration parameters (zspuffin calibrate fits them; absent: factors 1, half throttle)
+    drag_factor, vectored_throttle, thrust_factor = 1.0, VECTORED_THROTTLE_DEFAULT, 1.0
     if "calibration" in raw:
         cal = top.sub("calibration")
         drag_factor = float(cal.param("hull_drag_factor", "-", minimum=0.0, exclusive_min=True))
         if "vectored_throttle" in cal.table:
             vectored_throttle = float(cal.param("vectored_throttle", "-", minimum=0.0, maximum=1.0))
+        if "thrust_factor" in cal.table:
+            thrust_factor = float(cal.param("thrust_factor", "-", minimum=0.0, exclusive_min=True))
         for key in [k for k in cal.table if k.startswith("record_")]:  # what was fitted to what
             cal.string(key)
         cal.done()
@@ -167,6 +169,9 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     # serve both media)
     surge = np.array([drag_factor, 1.0, 1.0, 1.0, 1.0, 1.0])
     damping = HydroDamping(linear=damping.linear * surge, quadratic=damping.quadratic * surge)
+    # the thrust factor scales every propeller's static thrust coefficient (its power coefficient,
+    # and so the rotor speed the motor reaches, is left alone)
+    rotors["ct0"] = [c * thrust_factor for c in rotors["ct0"]]
     seabed = _seabed_contact(top.sub("seabed_contact") if "seabed_contact" in raw else None, mass)
     top.done()
 
