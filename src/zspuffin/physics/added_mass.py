@@ -7,9 +7,10 @@ Body level (hull ellipsoids, Fossen 2011 eqs. 6.43, 10.1; NOTES.md item 1):
 
 (the v_r x p1 part is the Munk moment; the last term is the uniform current's rate in body axes).
 The coefficients are stored per 1000 kg/m^3. The hull's are scaled by rho_water / 1000 and its
-wetted shares: in air the fuselage's aerodynamic coefficients ([aero], ``fuselage``) carry the
-air's loads on the hull, its Munk moment included (at 15 m/s the air's Munk moment on the hull is
-as large as the water's at 0.5 m/s), so the hull has no air added mass here. The strips' are scaled
+wetted shares: in air the fuselage's aerodynamic coefficients ([aero], ``fuselage``) are the one
+place for the air's loads on the hull, its Munk moment among them (``aero.cm_alpha``; at 15 m/s the
+air's Munk moment on the hull is as large as the water's at 0.5 m/s), so the hull has no air added
+mass here. The strips' are scaled
 by the density of the fluid around them, rho_air + wetted share (rho_water - rho_air)
 (``fluid_scale``): a foil's non-circulatory loads in air (Theodorsen's) need them, and their
 Munk couple is the section model's (``kutta_corrections``).
