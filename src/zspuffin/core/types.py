@@ -113,6 +113,19 @@ class WingAero:
 
 
 @pytree
+class MovingMasses:
+    """Mass items riding on a wing (motor, propeller, ESC, wing shell): point masses that turn with
+    their wing's angle. They are part of ``VehicleParams.mass`` and ``inertia_b`` (at zero wing
+    angles, about that CG); their own inertia about their centres stays body-fixed."""
+
+    mass: jax.Array  # (P,) kg
+    part: jax.Array  # (P,) int, the wing it rides on [W1, W2, W3]
+    hinge_b: jax.Array  # (P, 3) m, a point of that wing's hinge axis, relative to the CG
+    hinge_axis_b: jax.Array  # (P, 3) -, that wing's unit hinge axis
+    position0_b: jax.Array  # (P, 3) m, at zero wing angle, relative to the CG
+
+
+@pytree
 class Rotors:
     """Propeller rotors with their BLDC motors and ESCs; each rides on a wing and tilts with it."""
 
@@ -208,6 +221,7 @@ class VehicleParams:
     wing_aero: WingAero
     vectored_throttle: jax.Array  # -, pilot's throttle stick over the timed part of the vectored run ([calibration])
     seabed: SeabedContact
+    moving_masses: MovingMasses
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
     water_entry: bool = _static(True)  # compute the entry momentum term (False when entry_momentum = 0)

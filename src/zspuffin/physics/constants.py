@@ -85,6 +85,13 @@ class VehicleConstants:
     rotor_hinge_axis: jax.Array  # (3, R, 1)
     rotor_part: jax.Array  # (R, 1) int
     rotor_onehot: jax.Array  # (3, R, 1)
+    mass_center: jax.Array  # (3, 3, P, 1) the masses riding on the wings, turning with them
+    mass_arm: jax.Array  # (2, 3, P, 1)
+    mass_part: jax.Array  # (P, 1) int
+    mass_onehot: jax.Array  # (3, P, 1) mass p rides on wing k
+    mass_r0: jax.Array  # (3, P, 1) their positions at zero wing angles
+    mass_axis: jax.Array  # (3, P, 1) the hinge axes they turn about
+    point_mass: jax.Array  # (P, 1) kg
     rigid: jax.Array  # (6, 6) rigid-body mass matrix
     full_volume: jax.Array  # m^3, displaced when fully submerged
 
@@ -104,6 +111,9 @@ def vehicle_constants(p: VehicleParams, nb: int = 1) -> VehicleConstants:
     pm_body = jnp.stack([w.added_inertia_pitch * pa[:, i - 3] * pa[:, j - 3] for i, j in PITCH_TRIL])
     pm_coupling = jnp.stack([w.added_inertia_pitch * pa[:, i] * eh * onehot[k] for i in range(3) for k in range(3)])
     pm_hinge = w.added_inertia_pitch * eh * eh * onehot
+    mm = p.moving_masses
+    m_center, m_arm = _on_wing(mm.position0_b, mm.hinge_b, mm.hinge_axis_b, mm.part)
+    m_onehot = (mm.part[None, :] == jnp.arange(3, dtype=mm.part.dtype)[:, None]).astype(mm.mass.dtype)
     r_moving = (r.part < 3).astype(r.diameter.dtype)
     r_onehot = (jnp.minimum(r.part, 2)[None, :] == jnp.arange(3, dtype=r.part.dtype)[:, None]).astype(r.diameter.dtype) * r_moving
     return VehicleConstants(
@@ -120,5 +130,9 @@ def vehicle_constants(p: VehicleParams, nb: int = 1) -> VehicleConstants:
         cell_c=_split(vec(p.hull.center_b), 1), cell_size=_split(vec(p.hull.size), 1), cell_vol=col(p.hull.volume),
         hub=_split(col(hub), 2), rotor_axis=_split(col(_turning(r.axis0_b, r.hinge_axis_b)), 2),
         rotor_arm=_split(col(r_arm), 2), rotor_hinge_axis=_split(vec(r.hinge_axis_b), 1), rotor_part=col(r.part),
-        rotor_onehot=_split(col(r_onehot), 1), rigid=rigid_body_mass_matrix(p), full_volume=full_volume(p),
+        rotor_onehot=_split(col(r_onehot), 1),
+        mass_center=_split(col(m_center), 2), mass_arm=_split(col(m_arm), 2), mass_part=col(mm.part),
+        mass_onehot=_split(col(m_onehot), 1), mass_r0=_split(vec(mm.position0_b), 1),
+        mass_axis=_split(vec(mm.hinge_axis_b), 1), point_mass=col(mm.mass),
+        rigid=rigid_body_mass_matrix(p), full_volume=full_volume(p),
     )

@@ -1,10 +1,11 @@
 """The vehicle's derivative: the equations of motion of docs/model.md, one term per effect.
 
-    (M_RB + M_A) nu_dot = tau_hydrostatic + tau_fuselage + tau_damping + tau_seabed + tau_strips
-                          + tau_rotors + tau_entry + tau_servo - C_RB(nu) nu - C_A(nu_r) nu_r
+    (M_RB + M_W + M_A) nu_dot = tau_hydrostatic + tau_fuselage + tau_damping + tau_seabed + tau_moving
+                          + tau_strips + tau_rotors + tau_entry + tau_servo - C_RB(nu) nu - C_A(nu_r) nu_r
                           - M_A [omega x v_c; 0]
 
-with nu = [v_b; omega_b] about the CG and, with dynamic servos, the three wing rates (a 9x9 mass
+with nu = [v_b; omega_b] about the CG at zero wing angles (M_W, tau_moving: the change the masses
+riding on the wings make as they turn, ``moving_masses``) and, with dynamic servos, the three wing rates (a 9x9 mass
 matrix; the hinge rates are eliminated first, ``core.linalg.solve_mass_blocks``). The state is
 laid out batch last (``State`` fields as (components, B) arrays; the Wagner states (2, S, B)):
 
@@ -28,10 +29,11 @@ from . import added_mass as am
 from . import environment_flow
 from .constants import VehicleConstants, vehicle_constants
 from .fuselage import fuselage_wrench
-from .geometry import Geometry, geometry, rotor_wing_rate, shared_by_batch, strip_wing_rate
+from .geometry import Geometry, geometry, mass_wing_rate, rotor_wing_rate, shared_by_batch, strip_wing_rate
 from .hull_damping import hull_damping
 from .hydrostatics import gravity_and_buoyancy
 from .immersion import immersion
+from .moving_masses import moving_mass_blocks, moving_mass_loads
 from .rigid_body import kinematics, rigid_body_coriolis
 from .rotors import rotor_hinge_moments, rotor_loads
 from .seabed_contact import seabed_contact
@@ -97,6 +99,11 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     tau = [a - b for a, b in zip(tau, am.added_mass_coriolis(M_rigid, nu_r, wr, cur), strict=True)]
     tau = [a + b for a, b in zip(tau, seabed_contact(p, env, k, pos, R, vr, wr), strict=True)]
 
+    # ---- masses riding on the wings (motors, propellers, ESCs, wing shells): what their turning changes
+    mm_body, mm_coupling, mm_hinge = moving_mass_blocks(k, g, dynamic)
+    mm_tau, mm_tau3 = moving_mass_loads(k, g, env, R, vr, wr, mass_wing_rate(k, rate) if dynamic else None)
+    tau = [tau[i] + mm_tau[i] for i in range(6)]
+
     # ---- wing strips: the section model's loads (and the strips' own Kirchhoff terms with dynamic servos)
     flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)
     f_n, f_c, m_p, z_dot = section_loads_of(p, env, k, g, flow, im.strip_fraction, wag, m_n)
@@ -113,7 +120,7 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
                                                  rotor_wing_rate(k, rate) if dynamic else None)
     tau = [tau[i] + strips[i] + rot[i] for i in range(6)]
     if dynamic:
-        tau3 = [a + b for a, b in zip(strips_hinge, rotor_hinge_moments(k, rot_hinge), strict=True)]
+        tau3 = [a + b + c for a, b, c in zip(strips_hinge, rotor_hinge_moments(k, rot_hinge), mm_tau3, strict=True)]
 
     # ---- water entry
     if p.water_entry:  # static
@@ -123,12 +130,14 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
             tau3 = [tau3[j] + ent_h[j] for j in range(3)]
 
     # ---- mass matrix: rigid body, added mass of hull and strips (and servo rotors); solve
-    A = [[k.rigid[i, j] + body[(i, j)] + M_hull[i][j] if j <= i else None for j in range(6)] for i in range(6)]
+    A = [[k.rigid[i, j] + body[(i, j)] + M_hull[i][j] + mm_body.get((i, j), 0.0) if j <= i else None for j in range(6)]
+         for i in range(6)]
     zeros = jnp.zeros_like(ang)
     if dynamic:
         torque, inertia = servo_hinge_torque(p, ang, rate, held.command)
         tau3 = [tau3[j] + torque[j] for j in range(3)]
-        d_h = [inertia[j] + hinge[j] for j in range(3)]
+        d_h = [inertia[j] + hinge[j] + mm_hinge[j] for j in range(3)]
+        coupling = [[coupling[i][j] + mm_coupling[i][j] for j in range(3)] for i in range(6)]
         if p.mount == "fixed":  # the stand holds the body: only the wings accelerate
             nu6, nu3 = [jnp.zeros_like(c) for c in tau], [tau3[j] / d_h[j] for j in range(3)]
         else:

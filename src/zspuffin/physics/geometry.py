@@ -1,6 +1,6 @@
 """Strip and rotor geometry at the wing angles W1, W2, W3 (rows, body axes).
 
-Every strip and rotor rides on one wing (part 0-2) or on the fixed tail (part 3, angle 0) and
+Every strip, rotor and moving mass rides on one wing (part 0-2) or on the fixed tail (part 3, angle 0) and
 turns with it about its hinge axis: a constant vector v0 becomes d + e cos(angle) + f sin(angle)
 (``constants._turning``). With ideal servos the angles are the commands, so the geometry is
 built once per control step (``hold``); with dynamic servos they are states, and it is built in
@@ -26,6 +26,8 @@ class Geometry:
     hub: tuple  # 3 rows (R, B): propeller hubs, m
     rotor_axis: tuple  # 3 rows (R, B): unit thrust directions
     rotor_arm: tuple  # 3 rows (R, B): hub velocity per unit wing rate, m/rad
+    mass_center: tuple  # 3 rows (P, B): the masses riding on the wings (``moving_masses``), m
+    mass_arm: tuple  # 3 rows (P, B): their velocity per unit wing rate, m/rad
 
 
 def _turned(t, c, s):
@@ -37,11 +39,14 @@ def geometry(k: VehicleConstants, wing_angle) -> Geometry:
     c3, s3 = jnp.cos(wing_angle), jnp.sin(wing_angle)
     cs, ss = pick(k.part, c3, 1.0), pick(k.part, s3, 0.0)
     cr, sr = pick(k.rotor_part, c3, 1.0), pick(k.rotor_part, s3, 0.0)
+    cm, sm = pick(k.mass_part, c3, 1.0), pick(k.mass_part, s3, 0.0)
     return Geometry(
         center=_turned(k.center, cs, ss), chord_dir=_turned(k.chord_dir, cs, ss), normal=_turned(k.normal, cs, ss),
         arm=tuple(k.arm[0][i] * cs + k.arm[1][i] * ss for i in range(3)),
         hub=_turned(k.hub, cr, sr), rotor_axis=_turned(k.rotor_axis, cr, sr),
-        rotor_arm=tuple(k.rotor_arm[0][i] * cr + k.rotor_arm[1][i] * sr for i in range(3)))
+        rotor_arm=tuple(k.rotor_arm[0][i] * cr + k.rotor_arm[1][i] * sr for i in range(3)),
+        mass_center=_turned(k.mass_center, cm, sm),
+        mass_arm=tuple(k.mass_arm[0][i] * cm + k.mass_arm[1][i] * sm for i in range(3)))
 
 
 def shared_by_batch(g: Geometry, batch_row) -> bool:
@@ -60,6 +65,10 @@ def strip_wing_rate(k: VehicleConstants, wing_rate):
 
 def rotor_wing_rate(k: VehicleConstants, wing_rate):
     return pick(k.rotor_part, wing_rate, 0.0)
+
+
+def mass_wing_rate(k: VehicleConstants, wing_rate):
+    return pick(k.mass_part, wing_rate, 0.0)
 
 
 def broadcast_geometry(g: Geometry, batch_shape) -> Geometry:

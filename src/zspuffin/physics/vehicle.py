@@ -13,6 +13,7 @@ from . import added_mass as am
 from .constants import vehicle_constants
 from .geometry import geometry, rotor_wing_rate, strip_wing_rate
 from .immersion import Immersion, immersion
+from .moving_masses import cg_shift, moving_mass_blocks
 from .rigid_body import rigid_body_mass_matrix
 from .rotors import RotorOutputs, rotor_loads
 from .strips import section_loads_of, strip_flow, strip_wrench
@@ -52,16 +53,34 @@ def added_mass_of(p: VehicleParams, env: Environment, state: State, t=0.0):
     return jnp.stack([jnp.stack(row) for row in M])
 
 
+def body_mass_matrix(p: VehicleParams, wing_angle):
+    """6x6 rigid-body mass matrix about the body origin (the CG at zero wing angles) with the wings
+    at ``wing_angle`` (3,) rad: the masses riding on them moved (``moving_masses``)."""
+    k = vehicle_constants(p, nb=0)
+    delta, _, _ = moving_mass_blocks(k, geometry(k, wing_angle), hinges=False)
+    full = {ij: delta.get(ij, 0.0) for ij in TRIL}
+    return rigid_body_mass_matrix(p) + jnp.stack([jnp.stack(row) for row in symmetric_rows(full)])
+
+
+def center_of_mass_b(p: VehicleParams, wing_angle):
+    """The CG (3,) m in body axes relative to the body origin (the CG at zero wing angles)."""
+    k = vehicle_constants(p, nb=0)
+    return jnp.stack(cg_shift(k, geometry(k, wing_angle), p.mass))
+
+
 def energy(p: VehicleParams, env: Environment, state: State, t=0.0):
-    """Kinetic energy 1/2 nu^T (M_RB + M_A) nu (still water) plus gravity potential."""
-    M = rigid_body_mass_matrix(p) + added_mass_of(p, env, state, t)
+    """Kinetic energy 1/2 nu^T (M_RB + M_A) nu (still water, the wings held) plus gravity potential."""
+    state = complete_state(p, state)
+    M = body_mass_matrix(p, state.wing_angle) + added_mass_of(p, env, state, t)
     nu = jnp.concatenate([state.velocity_b, state.omega_b])
-    return 0.5 * nu @ M @ nu + p.mass * env.gravity * state.position_e[2]
+    z_cg = state.position_e[2] + matvec(R_from_quat(state.quat_be), center_of_mass_b(p, state.wing_angle))[2]
+    return 0.5 * nu @ M @ nu + p.mass * env.gravity * z_cg
 
 
 def momentum_e(p: VehicleParams, env: Environment, state: State, t=0.0):
     """Linear and angular impulse (body + fluid) in the inertial frame, about the origin."""
-    M = rigid_body_mass_matrix(p) + added_mass_of(p, env, state, t)
+    state = complete_state(p, state)
+    M = body_mass_matrix(p, state.wing_angle) + added_mass_of(p, env, state, t)
     h = M @ jnp.concatenate([state.velocity_b, state.omega_b])
     R = R_from_quat(state.quat_be)
     lin_e = matvec(R, h[:3])
@@ -124,5 +143,5 @@ def wing_loads(p: VehicleParams, env: Environment, state: State, nu_dot, t=0.0):
     return gen, z_dot.T
 
 
-__all__ = ["Immersion", "RotorOutputs", "added_mass_of", "energy", "entry_wrench_of", "geometry_of", "immersion_of", "momentum_e", "rigid_body_mass_matrix",
+__all__ = ["Immersion", "RotorOutputs", "added_mass_of", "body_mass_matrix", "center_of_mass_b", "energy", "entry_wrench_of", "geometry_of", "immersion_of", "momentum_e", "rigid_body_mass_matrix",
            "rotor_outputs", "wing_loads"]

@@ -41,6 +41,7 @@ from ..core.types import (
     BodyAero,
     Ellipsoids,
     HullCells,
+    MovingMasses,
     HydroDamping,
     Rotors,
     SeabedContact,
@@ -100,7 +101,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         meta.param(key, unit, minimum=0.0, exclusive_min=True, required=False)
     meta.done()
 
-    mass, cg, inertia = _mass_properties(top.sub("mass"))
+    mass, cg, inertia, riding = _mass_properties(top.sub("mass"))
     hull_sec = top.sub("hull")
     cells, ellipsoids, primitives, cell_model = hull_elements(hull_sec, cg)
     hull_sec.done()
@@ -111,6 +112,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     cf = am.param("skin_friction", "-", minimum=0.0)
     am.done()
     wings, hinges = wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
+    moving = _moving_masses(riding, hinges, top)
     rotors = _rotors(top.sub("rotors"), cg, hinges) if "rotors" in raw else _rotors(None, cg, hinges)
     battery = _battery(top.sub("battery")) if "battery" in raw else dict(voltage=0.0, resistance=0.0)
     servos, servo_model = _servos(top.sub("servos")) if "servos" in raw else _servos(None)
@@ -192,6 +194,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         wing_aero=wing_aero,
         vectored_throttle=f(vectored_throttle),
         seabed=SeabedContact(**{k: f(v) for k, v in seabed.items()}),
+        moving_masses=MovingMasses(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in moving.items()}),
         name=name,
         cell_model=cell_model,
         water_entry=bool(entry_momentum > 0),
@@ -219,6 +222,7 @@ def _mass_properties(sec: _Section):
         r = item.param("position", "m", (3,))
         size = item.param("size", "m", (3,), minimum=0.0, required=False)
         J = item.param("inertia", "kg m^2", (3, 3), required=False)
+        wing = item.string("wing", ("W1", "W2", "W3", "fixed")) if "wing" in item.table else "fixed"
         if size is not None and J is not None:
             item.fail(f"{item.path}", "give either 'size' or 'inertia', not both")
         if J is not None:
@@ -229,18 +233,35 @@ def _mass_properties(sec: _Section):
         else:
             J = np.zeros((3, 3))
         item.done()
-        items.append((float(m), r, J))
+        items.append((float(m), r, J, wing, item.path))
     sec.done()
     if not items:
         sec.fail("mass", "no mass items")
-    mass = sum(m for m, _, _ in items)
-    cg = sum(m * r for m, r, _ in items) / mass
+    mass = sum(it[0] for it in items)
+    cg = sum(it[0] * it[1] for it in items) / mass
     inertia = np.zeros((3, 3))
-    for m, r, J in items:
+    for m, r, J, _, _ in items:
         d = r - cg
         inertia += J + m * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
     _check_inertia(sec, "mass (total)", inertia)
-    return mass, cg, inertia
+    riding = [(m, r - cg, wing, path) for m, r, _, wing, path in items if wing != "fixed"]
+    return mass, cg, inertia, riding
+
+
+def _moving_masses(riding, hinges, top: _Section) -> dict:
+    """The mass items that ride on a wing (``wing = "W1"``...) as MovingMasses fields."""
+    out = {k: [] for k in ("mass", "part", "hinge_b", "hinge_axis_b", "position0_b")}
+    for m, r, wing, path in riding:
+        if wing not in hinges:
+            top.fail(f"{path}.wing", f"no wing with part {wing!r} in [wings]")
+        hinge_b, axis = hinges[wing]
+        out["mass"].append(m)
+        out["part"].append(WING_PARTS[wing])
+        out["hinge_b"].append(hinge_b)
+        out["hinge_axis_b"].append(axis)
+        out["position0_b"].append(r)
+    return {k: (np.asarray(v, np.int32) if k == "part" else np.asarray(v, float).reshape((-1, 3) if k != "mass" else (-1,)))
+            for k, v in out.items()}
 
 
 # --------------------------------------------------------------------------- propulsion
