@@ -27,7 +27,7 @@ from .control.supervisor import Supervisor, mode_log, plan_inputs, supervisor_in
 from .control.vectored import COMMANDS, VectoredController, load_vectored_config, vectored_inputs
 from .core.frames import attitude_of
 from .core.types import Controls, Environment, State, VehicleParams, make_state, zero_controls
-from .physics.vehicle import immersion_of, rotor_outputs
+from .physics.vehicle import flooded_state, immersion_of, rotor_outputs
 from .sim import Hold
 
 SETTLE_SPEED = 0.01  # m/s: below this (and SETTLE_RATE) the vehicle counts as at rest
@@ -112,8 +112,11 @@ def _drop_state(p, env):
     return level_state(p, 1.0 - lowest_point_b(p))
 
 
+_flooded = jax.jit(flooded_state)  # (one compilation, not one per operation)
+
+
 def _submerged_state(p, env):
-    return level_state(p, -0.5)
+    return _flooded(p, env, level_state(p, -0.5))
 
 
 @jax.jit
@@ -128,7 +131,7 @@ def _floating_state(p, env, wing_angle=(0.0, 0.0, 0.0)):
     for _ in range(40):  # the submerged volume falls as the CG rises
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if float(_level_submerged_volume(p, env, jnp.asarray(mid), angles)) > target else (lo, mid)
-    return dataclasses.replace(level_state(p, 0.5 * (lo + hi)), wing_angle=angles)
+    return _flooded(p, env, dataclasses.replace(level_state(p, 0.5 * (lo + hi)), wing_angle=angles))
 
 
 def _exit_state(p, env):

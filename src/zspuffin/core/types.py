@@ -66,6 +66,7 @@ class WingStrips:
     span: jax.Array  # (S,) m, strip width
     thickness_eq: jax.Array  # (S,) m, equivalent box thickness (volume / (chord * span))
     volume: jax.Array  # (S,) m^3, displacing volume (flooded part excluded)
+    flooded_volume: jax.Array  # (S,) m^3, the flooded part: water fills it while wetted (physics/trapped_water.py)
     added_mass_normal: jax.Array  # (S,) kg, fully wetted, normal to the chord at mid-chord
     added_inertia_pitch: jax.Array  # (S,) kg m^2, fully wetted, about the mid-chord span axis
     cd_normal: jax.Array  # (S,) -, flat-plate normal drag coefficient (wing model "potential")
@@ -110,6 +111,14 @@ class WingAero:
     wagner_a: jax.Array  # (2,) -, Wagner-function coefficients A_1, A_2 (Jones)
     wagner_b: jax.Array  # (2,) -, their exponents b_1, b_2 per half-chord of travel
     paper_thrust_coefficient: jax.Array  # -, time-averaged C_fx of wing model "paper-averaged"
+
+
+@pytree
+class Flooding:
+    """How the flooded parts of the wings take in and lose their water (physics/trapped_water.py)."""
+
+    fill_time: jax.Array  # s, time constant of filling a wetted flooded part
+    drain_time: jax.Array  # s, time constant of draining it when it leaves the water
 
 
 @pytree
@@ -222,6 +231,7 @@ class VehicleParams:
     vectored_throttle: jax.Array  # -, pilot's throttle stick over the timed part of the vectored run ([calibration])
     seabed: SeabedContact
     moving_masses: MovingMasses
+    flooding: Flooding
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
     water_entry: bool = _static(True)  # compute the entry momentum term (False when entry_momentum = 0)
@@ -273,6 +283,7 @@ class State:
     wing_angle: jax.Array | None = None  # (3,) rad, W1, W2, W3 about their hinges (None: zeros)
     wing_rate: jax.Array | None = None  # (3,) rad/s
     wagner: jax.Array | None = None  # (S, 2) m/s, Wagner lag states of each strip's upwash (None: zeros)
+    trapped_water: jax.Array | None = None  # (S,) kg, water in each strip's flooded part (None: dry)
 
 
 @pytree
@@ -303,11 +314,12 @@ def make_state(position_e=(0.0, 0.0, 0.0), euler_zxy=(0.0, 0.0, 0.0), velocity_b
 
 
 def complete_state(p: VehicleParams, s: State) -> State:
-    """Fill the optional wing fields of a state (zero angles, rates and Wagner states)."""
+    """Fill the optional wing fields of a state (zero angles, rates and Wagner states, dry wings)."""
     dt = s.velocity_b.dtype
     batch = s.velocity_b.shape[:-1]
     z = lambda *shape: jnp.zeros(batch + shape, dt)
     return dataclasses.replace(
         s, wing_angle=z(3) if s.wing_angle is None else s.wing_angle,
         wing_rate=z(3) if s.wing_rate is None else s.wing_rate,
-        wagner=z(p.wings.chord.shape[0], 2) if s.wagner is None else s.wagner)
+        wagner=z(p.wings.chord.shape[0], 2) if s.wagner is None else s.wagner,
+        trapped_water=z(p.wings.chord.shape[0]) if s.trapped_water is None else s.trapped_water)

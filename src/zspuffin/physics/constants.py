@@ -64,6 +64,7 @@ class VehicleConstants:
     span: jax.Array  # (S, 1) m
     thick: jax.Array  # (S, 1) m, equivalent thickness (volume / area)
     strip_vol: jax.Array  # (S, 1) m^3
+    flood_vol: jax.Array  # (S, 1) m^3, the strips' flooded parts
     m_n: jax.Array  # (S, 1) kg, fully wetted normal added mass (water density 1000)
     i_p: jax.Array  # (S, 1) kg m^2, fully wetted pitch added inertia
     eh: jax.Array  # (S, 1) hinge axis . pitch axis (zero for the fixed wings)
@@ -122,7 +123,7 @@ def vehicle_constants(p: VehicleParams, nb: int = 1) -> VehicleConstants:
         normal=_split(col(_turning(w.normal_axis0_b, w.hinge_axis_b)), 2),
         arm=_split(col(arm), 2), axis=_split(vec(w.hinge_axis_b), 1), pitch=_split(vec(pa), 1),
         span_ax=_split(vec(w.span_axis_b), 1),
-        chord=col(w.chord), span=col(w.span), thick=col(w.thickness_eq), strip_vol=col(w.volume),
+        chord=col(w.chord), span=col(w.span), thick=col(w.thickness_eq), strip_vol=col(w.volume), flood_vol=col(w.flooded_volume),
         m_n=col(w.added_mass_normal), i_p=col(w.added_inertia_pitch), eh=col(eh), induced=w.induced, onehot=onehot,
         pitch_mass=jnp.concatenate([pm_body, pm_coupling, pm_hinge]),
         ell_c=vec(el.center_b), ell_semi=vec(el.semi_axes), ell_vol=col(el.volume),

@@ -1,15 +1,16 @@
 """The vehicle's derivative: the equations of motion of docs/model.md, one term per effect.
 
-    (M_RB + M_W + M_A) nu_dot = tau_hydrostatic + tau_fuselage + tau_damping + tau_seabed + tau_moving
-                          + tau_strips + tau_rotors + tau_entry + tau_servo - C_RB(nu) nu - C_A(nu_r) nu_r
+    (M_RB + M_W + M_T + M_A) nu_dot = tau_hydrostatic + tau_fuselage + tau_damping + tau_seabed + tau_moving
+                          + tau_water + tau_strips + tau_rotors + tau_entry + tau_servo - C_RB(nu) nu - C_A(nu_r) nu_r
                           - M_A [omega x v_c; 0]
 
 with nu = [v_b; omega_b] about the CG at zero wing angles (M_W, tau_moving: the change the masses
-riding on the wings make as they turn, ``moving_masses``) and, with dynamic servos, the three wing rates (a 9x9 mass
+riding on the wings make as they turn, ``moving_masses``; M_T, tau_water: the water trapped in the
+wings' flooded parts, ``trapped_water``) and, with dynamic servos, the three wing rates (a 9x9 mass
 matrix; the hinge rates are eliminated first, ``core.linalg.solve_mass_blocks``). The state is
 laid out batch last (``State`` fields as (components, B) arrays; the Wagner states (2, S, B)):
 
-    x = (position_e, quat_be, velocity_b, omega_b, rotor_speed, wing_angle, wing_rate, wagner)
+    x = (position_e, quat_be, velocity_b, omega_b, rotor_speed, wing_angle, wing_rate, wagner, trapped_water)
     u = (throttle (R, B), wing-angle commands (3, B))
 
 The two variants are properties of the vehicle, chosen here: the servo model (``dynamic``: the
@@ -31,9 +32,10 @@ from .constants import VehicleConstants, vehicle_constants
 from .fuselage import fuselage_wrench
 from .geometry import Geometry, geometry, mass_wing_rate, rotor_wing_rate, shared_by_batch, strip_wing_rate
 from .hull_damping import hull_damping
-from .hydrostatics import gravity_and_buoyancy
+from .hydrostatics import buoyancy_hinge_moments, gravity_and_buoyancy
 from .immersion import immersion
 from .moving_masses import moving_mass_blocks, moving_mass_loads
+from .trapped_water import trapped_water_blocks, trapped_water_loads, trapped_water_rate
 from .rigid_body import kinematics, rigid_body_coriolis
 from .rotors import rotor_hinge_moments, rotor_loads
 from .seabed_contact import seabed_contact
@@ -70,7 +72,7 @@ def hold(p: VehicleParams, k: VehicleConstants, u) -> Held:
 def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held: Held, t):
     """d/dt of the batch-last state x (see the module) with the commands ``held``. With ideal
     servos the wing angles of x must be the commands; their derivatives are then zero."""
-    pos, q, v, om, w_rot, ang, rate, wag = x
+    pos, q, v, om, w_rot, ang, rate, wag, water = x
     dynamic = held.geometry is None
     R = rotation_rows(q)
     vr, wr = (v[0], v[1], v[2]), (om[0], om[1], om[2])
@@ -104,6 +106,12 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     mm_tau, mm_tau3 = moving_mass_loads(k, g, env, R, vr, wr, mass_wing_rate(k, rate) if dynamic else None)
     tau = [tau[i] + mm_tau[i] for i in range(6)]
 
+    # ---- water trapped in the flooded parts of the wings: fills, rides along, drains
+    water_dot = trapped_water_rate(p, k, env, im, water)
+    tw_body, tw_coupling, tw_hinge = trapped_water_blocks(k, g, water, dynamic)
+    tw_tau, tw_tau3 = trapped_water_loads(k, g, env, R, im, water, jnp.maximum(water_dot, 0.0), vr, wr, cur, th)
+    tau = [tau[i] + tw_tau[i] for i in range(6)]
+
     # ---- wing strips: the section model's loads (and the strips' own Kirchhoff terms with dynamic servos)
     flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)
     f_n, f_c, m_p, z_dot = section_loads_of(p, env, k, g, flow, im.strip_fraction, wag, m_n)
@@ -120,7 +128,8 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
                                                  rotor_wing_rate(k, rate) if dynamic else None)
     tau = [tau[i] + strips[i] + rot[i] for i in range(6)]
     if dynamic:
-        tau3 = [a + b + c for a, b, c in zip(strips_hinge, rotor_hinge_moments(k, rot_hinge), mm_tau3, strict=True)]
+        tau3 = [a + b + c + d + e for a, b, c, d, e in zip(strips_hinge, rotor_hinge_moments(k, rot_hinge), mm_tau3,
+                                                            tw_tau3, buoyancy_hinge_moments(k, env, g, R, im), strict=True)]
 
     # ---- water entry
     if p.water_entry:  # static
@@ -130,14 +139,14 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
             tau3 = [tau3[j] + ent_h[j] for j in range(3)]
 
     # ---- mass matrix: rigid body, added mass of hull and strips (and servo rotors); solve
-    A = [[k.rigid[i, j] + body[(i, j)] + M_hull[i][j] + mm_body.get((i, j), 0.0) if j <= i else None for j in range(6)]
-         for i in range(6)]
+    A = [[k.rigid[i, j] + body[(i, j)] + M_hull[i][j] + mm_body.get((i, j), 0.0) + tw_body[(i, j)] if j <= i else None
+          for j in range(6)] for i in range(6)]
     zeros = jnp.zeros_like(ang)
     if dynamic:
         torque, inertia = servo_hinge_torque(p, ang, rate, held.command)
         tau3 = [tau3[j] + torque[j] for j in range(3)]
-        d_h = [inertia[j] + hinge[j] + mm_hinge[j] for j in range(3)]
-        coupling = [[coupling[i][j] + mm_coupling[i][j] for j in range(3)] for i in range(6)]
+        d_h = [inertia[j] + hinge[j] + mm_hinge[j] + tw_hinge[j] for j in range(3)]
+        coupling = [[coupling[i][j] + mm_coupling[i][j] + tw_coupling[i][j] for j in range(3)] for i in range(6)]
         if p.mount == "fixed":  # the stand holds the body: only the wings accelerate
             nu6, nu3 = [jnp.zeros_like(c) for c in tau], [tau3[j] / d_h[j] for j in range(3)]
         else:
@@ -148,19 +157,19 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
         nu6 = [jnp.zeros_like(c) for c in tau] if p.mount == "fixed" else solve_spd_ldl(A, tau, rows=True)
         ang_dot = rate_dot = zeros
     pos_dot, qd = kinematics(R, q, v, om)
-    return (pos_dot, qd, jnp.stack(nu6[:3]), jnp.stack(nu6[3:]), rotor_accel, ang_dot, rate_dot, z_dot)
+    return (pos_dot, qd, jnp.stack(nu6[:3]), jnp.stack(nu6[3:]), rotor_accel, ang_dot, rate_dot, z_dot, water_dot)
 
 
 # --------------------------------------------------------------------------- the State layout
 def to_rows(s: State):
     """A batch of complete states (batch in front) in the derivative's layout (batch last)."""
     return (s.position_e.T, s.quat_be.T, s.velocity_b.T, s.omega_b.T, s.rotor_speed.T, s.wing_angle.T, s.wing_rate.T,
-            jnp.transpose(s.wagner, (2, 1, 0)))
+            jnp.transpose(s.wagner, (2, 1, 0)), s.trapped_water.T)
 
 
 def from_rows(x) -> State:
     """Inverse of ``to_rows``."""
-    return State(x[0].T, x[1].T, x[2].T, x[3].T, x[4].T, x[5].T, x[6].T, jnp.transpose(x[7], (2, 1, 0)))
+    return State(x[0].T, x[1].T, x[2].T, x[3].T, x[4].T, x[5].T, x[6].T, jnp.transpose(x[7], (2, 1, 0)), x[8].T)
 
 
 def state_derivative(p: VehicleParams, env: Environment, states: State, controls, t=0.0, k=None) -> State:
@@ -175,6 +184,6 @@ def state_derivative(p: VehicleParams, env: Environment, states: State, controls
     x = to_rows(states)
     u = (controls.throttle.T, controls.wing_angle_rad.T)
     if p.servo_model in HELD_SERVO_MODELS:
-        x = x[:5] + (u[1], jnp.zeros_like(u[1]), x[7])
+        x = x[:5] + (u[1], jnp.zeros_like(u[1])) + x[7:]
     d = from_rows(derivative(p, env, k, x, hold(p, k, u), t))
     return jax.tree.map(lambda a: a[0], d) if single else d

@@ -5,7 +5,7 @@
 
 from __future__ import annotations
 
-from ..core.rows import cross_rows
+from ..core.rows import cross_rows, dot_rows
 from ..core.types import Environment, VehicleParams
 
 
@@ -16,3 +16,10 @@ def gravity_and_buoyancy(p: VehicleParams, env: Environment, R, im):
     force = tuple(grav * ezr[i] + buoy * ezr[i] for i in range(3))
     moment = tuple(env.rho_water * g * c for c in cross_rows(im.volume_moment, ezr))
     return force + moment
+
+
+def buoyancy_hinge_moments(k, env, g, R, im):
+    """Moments (3 rows) of the strips' buoyancy about their wings' hinges (dynamic servos): the
+    displaced volume f V of each strip at its mid-chord, pushing up along e_z."""
+    lift = (env.rho_water * env.gravity) * (im.strip_fraction * k.strip_vol) * dot_rows(g.arm, R[2])
+    return [k.onehot[h] @ lift for h in range(3)]

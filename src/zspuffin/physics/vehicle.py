@@ -4,6 +4,8 @@ analysis, metrics and the physics tests; all of them jit and vmap."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 
 from ..core.frames import R_from_quat, matvec
@@ -37,6 +39,14 @@ def immersion_of(p: VehicleParams, env: Environment, state: State, t=0.0) -> Imm
     state = complete_state(p, state)
     k, g, R = _stages(p, state)
     return immersion(p, env, k, g, state.position_e, R, t)
+
+
+def flooded_state(p: VehicleParams, env: Environment, state: State, t=0.0) -> State:
+    """The state with each strip's flooded part holding the water it settles to at the state's
+    immersion (``trapped_water``): for a vehicle that has been in the water a while."""
+    state = complete_state(p, state)
+    im = immersion_of(p, env, state, t)
+    return dataclasses.replace(state, trapped_water=env.rho_water * p.wings.flooded_volume * im.strip_fraction)
 
 
 def added_mass_of(p: VehicleParams, env: Environment, state: State, t=0.0):
@@ -143,5 +153,5 @@ def wing_loads(p: VehicleParams, env: Environment, state: State, nu_dot, t=0.0):
     return gen, z_dot.T
 
 
-__all__ = ["Immersion", "RotorOutputs", "added_mass_of", "body_mass_matrix", "center_of_mass_b", "energy", "entry_wrench_of", "geometry_of", "immersion_of", "momentum_e", "rigid_body_mass_matrix",
+__all__ = ["Immersion", "RotorOutputs", "added_mass_of", "body_mass_matrix", "center_of_mass_b", "energy", "entry_wrench_of", "flooded_state", "geometry_of", "immersion_of", "momentum_e", "rigid_body_mass_matrix",
            "rotor_outputs", "wing_loads"]

@@ -158,9 +158,9 @@ def healthy_rows(x, env):
 def _moving(p):
     """Which of the state's parts (``physics.derivative``'s x) can change: held wings keep their
     angles and rates, and a section model without lag keeps its Wagner states (their rates are
-    zero); RK4 integrates the others only."""
+    zero); RK4 integrates the others only (the trapped water always)."""
     held = p.servo_model in HELD_SERVO_MODELS
-    return (True,) * 5 + (not held, not held, section_model(p).lagged)
+    return (True,) * 5 + (not held, not held, section_model(p).lagged, True)
 
 
 def rk4_rows(p, env, k, x, held, t, dt):
@@ -182,7 +182,7 @@ def rk4_rows(p, env, k, x, held, t, dt):
 def _held_start(p, x, u):
     """With ideal servos the wing angles follow the commands (their rates are zero)."""
     if p.servo_model in HELD_SERVO_MODELS:
-        return x[:5] + (u[1], jnp.zeros_like(x[6]), x[7])
+        return x[:5] + (u[1], jnp.zeros_like(x[6])) + x[7:]
     return x
 
 

@@ -41,6 +41,7 @@ from ..core.types import (
     BodyAero,
     Ellipsoids,
     HullCells,
+    Flooding,
     MovingMasses,
     HydroDamping,
     Rotors,
@@ -113,6 +114,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     am.done()
     wings, hinges = wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
     moving = _moving_masses(riding, hinges, top)
+    flooding = _flooding(top.sub("flooding") if "flooding" in raw else None)
     rotors = _rotors(top.sub("rotors"), cg, hinges) if "rotors" in raw else _rotors(None, cg, hinges)
     battery = _battery(top.sub("battery")) if "battery" in raw else dict(voltage=0.0, resistance=0.0)
     servos, servo_model = _servos(top.sub("servos")) if "servos" in raw else _servos(None)
@@ -194,6 +196,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         wing_aero=wing_aero,
         vectored_throttle=f(vectored_throttle),
         seabed=SeabedContact(**{k: f(v) for k, v in seabed.items()}),
+        flooding=Flooding(**{k: f(v) for k, v in flooding.items()}),
         moving_masses=MovingMasses(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in moving.items()}),
         name=name,
         cell_model=cell_model,
@@ -246,6 +249,19 @@ def _mass_properties(sec: _Section):
     _check_inertia(sec, "mass (total)", inertia)
     riding = [(m, r - cg, wing, path) for m, r, _, wing, path in items if wing != "fixed"]
     return mass, cg, inertia, riding
+
+
+FILL_TIME_S, DRAIN_TIME_S = 0.3, 1.0  # defaults of [flooding] (the shipped vehicle's estimates)
+
+
+def _flooding(sec: _Section | None) -> dict:
+    """[flooding]: the time constants of the flooded parts' water (absent: the defaults)."""
+    if sec is None:
+        return {"fill_time": FILL_TIME_S, "drain_time": DRAIN_TIME_S}
+    out = {"fill_time": float(sec.param("fill_time", "s", minimum=0.0, exclusive_min=True)),
+           "drain_time": float(sec.param("drain_time", "s", minimum=0.0, exclusive_min=True))}
+    sec.done()
+    return out
 
 
 def _moving_masses(riding, hinges, top: _Section) -> dict:

@@ -61,6 +61,7 @@ def wing_strips(sec: _Section, cg, wing_3d, cd_normal, cf, rho_ref=1000.0):
             vol = section_area * width * (1.0 - flooded)
             out["thickness_eq"].append(section_area / chord)
             out["volume"].append(vol)
+            out["flooded_volume"].append(section_area * width * flooded)
             # 2D flat plate: m' = rho pi c^2 / 4 at mid-chord; I' = rho pi (c/2)^4 / 8 about it
             out["added_mass_normal"].append(wing_3d * rho_ref * math.pi * chord**2 / 4 * width)
             out["added_inertia_pitch"].append(wing_3d * rho_ref * math.pi * (chord / 2) ** 4 / 8 * width)
