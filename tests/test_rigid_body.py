@@ -8,7 +8,7 @@ import pytest
 from helpers import P, body_dict, load, make_state, puffin_without_losses
 from zspuffin.physics import state_derivative
 from zspuffin.physics.fuselage import fuselage_wrench
-from zspuffin.physics.vehicle import added_mass_of, energy, entry_wrench_of, momentum_e, rigid_body_mass_matrix
+from zspuffin.physics.vehicle import added_mass_of, energy, entry_wrench_of, flooded_state, momentum_e, rigid_body_mass_matrix
 from zspuffin.environment import make_environment, no_waves
 from zspuffin.sim import Hold, rollout
 from zspuffin.core.types import zero_controls
@@ -85,6 +85,7 @@ def test_lossless_motion_conserves_energy_and_momentum_over_1e5_steps():
     p = puffin_without_losses()
     env = make_environment(gravity=0.0, waves=no_waves(1000.0))
     s = make_state([0, 0, -3.0], (0.2, -0.3, 0.1), velocity=(0.6, 0.1, -0.2), omega=(0.5, -0.8, 0.4))
+    s = flooded_state(p, env, s)  # its flooded parts full: the trapped water is part of the moving mass
     u = zero_controls()
     tr = rollout(p, env, s, Hold(), u, 100.0, 1e-3, 1e-1)
     e0, e1 = energy(p, env, s), energy(p, env, tr.final_state)

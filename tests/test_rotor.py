@@ -1,5 +1,7 @@
 """Rotors in both media against closed forms and an independent steady-state solution."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from helpers import make_state
 from zspuffin.components.rotor import propeller, static_table, steady_state
 from zspuffin.physics import state_derivative
+from zspuffin.physics.vehicle import center_of_mass_b
 from zspuffin.physics.vehicle import rotor_outputs
 from zspuffin.environment import RHO_AIR, RHO_WATER_FRESH, make_environment
 from zspuffin.vehicle.loader import load_vehicle, read_vehicle_toml
@@ -158,10 +161,14 @@ def test_hover_thrust_accelerates_the_vehicle_by_its_net_force():
     u = Controls(wing_angle_rad=jnp.array([np.pi / 2, np.pi / 2, 0.0]), throttle=jnp.ones(2))
     s = types.make_state([0.0, 0.0, 50.0], rotor_speed=tuple(np.asarray(w)), wing_angle=u.wing_angle_rad)  # servos there
     # without the wing strips' added mass in air (a thousandth of the wet one, which couples the
-    # thrust's pitch moment into the linear accelerations), the vehicle is a rigid body
+    # thrust's pitch moment into the linear accelerations), the vehicle is a rigid body whose CG
+    # the tilted wings' masses have moved: Newton for its CG (at rest: a_cg = v' + omega' x r_cg)
     p = load_vehicle(overrides={"added_mass.wing_3d_factor": 0.0})
+    p = dataclasses.replace(p, servo_model="ideal")  # the wings held at 90 deg (no hinge accelerations)
     d = state_derivative(p, env, s, u, 0.0)
-    np.testing.assert_allclose(d.velocity_b, [0.0, 0.0, float(jnp.sum(thrust)) / float(P.mass) - env.gravity], atol=1e-9)
+    r_cg = np.asarray(center_of_mass_b(p, u.wing_angle_rad))
+    a_cg = np.asarray(d.velocity_b) + np.cross(np.asarray(d.omega_b), r_cg)
+    np.testing.assert_allclose(a_cg, [0.0, 0.0, float(jnp.sum(thrust)) / float(P.mass) - env.gravity], atol=1e-9)
     np.testing.assert_allclose(d.rotor_speed, 0.0, atol=1e-6)  # already at its steady speed
     # counter-rotating: the reaction torques cancel, the thrusts' roll moments cancel
     assert abs(float(d.omega_b[0])) < 1e-9 and abs(float(d.omega_b[2])) < 1e-9

@@ -52,7 +52,8 @@ def test_release_submerged_rises_surfaces_and_floats():
     assert r.status == 0
     z = np.asarray(r.states.position_e)[:, 2]
     assert z[0] == pytest.approx(-0.5)
-    assert np.all(np.diff(z[:50]) > 0)  # rising from rest
+    # rising from rest (in the first 20 ms the servos take up the wings' weight: a few micrometres)
+    assert np.all(z[:50] > z[0] - 1e-5) and np.all(np.diff(z[5:50]) > 0) and z[49] - z[0] > 0.01
     m = r.metrics
     assert m["submerged_volume_m3"] == pytest.approx(1.61 / RHO, rel=0.02)
     assert m["final_speed_mps"] < 1e-3 and m["cb_above_cg_m"] > 0

@@ -16,6 +16,7 @@ from .constants import vehicle_constants
 from .geometry import geometry, rotor_wing_rate, strip_wing_rate
 from .immersion import Immersion, immersion
 from .moving_masses import cg_shift, moving_mass_blocks
+from .trapped_water import trapped_water_blocks
 from .rigid_body import rigid_body_mass_matrix
 from .rotors import RotorOutputs, rotor_loads
 from .strips import section_loads_of, strip_flow, strip_wrench
@@ -63,34 +64,45 @@ def added_mass_of(p: VehicleParams, env: Environment, state: State, t=0.0):
     return jnp.stack([jnp.stack(row) for row in M])
 
 
-def body_mass_matrix(p: VehicleParams, wing_angle):
+def body_mass_matrix(p: VehicleParams, wing_angle, trapped_water=None):
     """6x6 rigid-body mass matrix about the body origin (the CG at zero wing angles) with the wings
-    at ``wing_angle`` (3,) rad: the masses riding on them moved (``moving_masses``)."""
+    at ``wing_angle`` (3,) rad: the masses riding on them moved (``moving_masses``), and the water
+    ``trapped_water`` (S,) kg in the wings' flooded parts (``trapped_water``)."""
     k = vehicle_constants(p, nb=0)
-    delta, _, _ = moving_mass_blocks(k, geometry(k, wing_angle), hinges=False)
-    full = {ij: delta.get(ij, 0.0) for ij in TRIL}
+    g = geometry(k, wing_angle)
+    delta, _, _ = moving_mass_blocks(k, g, hinges=False)
+    water = {} if trapped_water is None else trapped_water_blocks(k, g, trapped_water, hinges=False)[0]
+    full = {ij: delta.get(ij, 0.0) + water.get(ij, 0.0) for ij in TRIL}
     return rigid_body_mass_matrix(p) + jnp.stack([jnp.stack(row) for row in symmetric_rows(full)])
 
 
-def center_of_mass_b(p: VehicleParams, wing_angle):
-    """The CG (3,) m in body axes relative to the body origin (the CG at zero wing angles)."""
+def center_of_mass_b(p: VehicleParams, wing_angle, trapped_water=None):
+    """The CG (3,) m in body axes relative to the body origin (the CG at zero wing angles), of the
+    vehicle and, if given, the water trapped in its wings (S,) kg."""
     k = vehicle_constants(p, nb=0)
-    return jnp.stack(cg_shift(k, geometry(k, wing_angle), p.mass))
+    g = geometry(k, wing_angle)
+    first = jnp.stack(cg_shift(k, g, 1.0))
+    if trapped_water is None:
+        return first / p.mass
+    water = jnp.stack([jnp.sum(trapped_water * g.center[i]) for i in range(3)])
+    return (first + water) / (p.mass + jnp.sum(trapped_water))
 
 
 def energy(p: VehicleParams, env: Environment, state: State, t=0.0):
-    """Kinetic energy 1/2 nu^T (M_RB + M_A) nu (still water, the wings held) plus gravity potential."""
+    """Kinetic energy 1/2 nu^T (M_RB + M_A) nu (still water, the wings held; the trapped water in
+    M_RB) plus gravity potential of vehicle and trapped water."""
     state = complete_state(p, state)
-    M = body_mass_matrix(p, state.wing_angle) + added_mass_of(p, env, state, t)
+    M = body_mass_matrix(p, state.wing_angle, state.trapped_water) + added_mass_of(p, env, state, t)
     nu = jnp.concatenate([state.velocity_b, state.omega_b])
-    z_cg = state.position_e[2] + matvec(R_from_quat(state.quat_be), center_of_mass_b(p, state.wing_angle))[2]
-    return 0.5 * nu @ M @ nu + p.mass * env.gravity * z_cg
+    cg = center_of_mass_b(p, state.wing_angle, state.trapped_water)
+    z_cg = state.position_e[2] + matvec(R_from_quat(state.quat_be), cg)[2]
+    return 0.5 * nu @ M @ nu + (p.mass + jnp.sum(state.trapped_water)) * env.gravity * z_cg
 
 
 def momentum_e(p: VehicleParams, env: Environment, state: State, t=0.0):
     """Linear and angular impulse (body + fluid) in the inertial frame, about the origin."""
     state = complete_state(p, state)
-    M = body_mass_matrix(p, state.wing_angle) + added_mass_of(p, env, state, t)
+    M = body_mass_matrix(p, state.wing_angle, state.trapped_water) + added_mass_of(p, env, state, t)
     h = M @ jnp.concatenate([state.velocity_b, state.omega_b])
     R = R_from_quat(state.quat_be)
     lin_e = matvec(R, h[:3])
