@@ -212,3 +212,32 @@ def test_overrides_change_values_and_reject_unknown_paths():
 def test_default_vehicle_is_package_data():
     assert default_vehicle_path().is_file()
     assert Path(default_vehicle_path()).name == "zs_puffin.toml"
+
+
+def test_ellipsoid_added_mass_against_lamb_the_spheroid_and_slender_body_theory():
+    from zspuffin.vehicle.hull import ellipsoid_added_mass, ellipsoid_coefficients
+    rho = 1000.0
+    # Lamb's integrals add up to 2; a sphere: m = rho V / 2 on every axis, no rotational added inertia
+    assert sum(ellipsoid_coefficients(3.0, 1.3, 0.4)) == pytest.approx(2.0, rel=1e-12)
+    r = 0.1
+    v = 4 / 3 * np.pi * r**3
+    np.testing.assert_allclose(np.diag(ellipsoid_added_mass(r, r, r, rho)), [rho * v / 2] * 3 + [0.0] * 3, atol=1e-12)
+    # a prolate spheroid: the closed-form spheroid factors (an independent formula, with logarithms)
+    a, b = 0.26, 0.0335
+    k1, k2, kp = spheroid_k_factors(a, b)
+    m = rho * 4 / 3 * np.pi * a * b * b
+    np.testing.assert_allclose(np.diag(ellipsoid_added_mass(a, b, b, rho)),
+                               [k1 * m, k2 * m, k2 * m, 0.0, kp * m * (a * a + b * b) / 5, kp * m * (a * a + b * b) / 5],
+                               rtol=1e-9, atol=1e-15)
+    # a slender elliptic body (strip theory): heave added mass per length rho pi (half-width)^2, so
+    # m_z / (rho V) = half-width / half-height, and the sway the other way round
+    a, b, c = 40.0, 2.0, 1.0
+    M = np.diag(ellipsoid_added_mass(a, b, c, rho))
+    V = 4 / 3 * np.pi * a * b * c
+    assert M[2] / (rho * V) == pytest.approx(b / c, rel=0.02)
+    assert M[1] / (rho * V) == pytest.approx(c / b, rel=0.02)
+    # the shipped hull's 90 x 50 mm section: heave added mass about 1.8 times the equivalent spheroid's
+    a, b, c = 0.260, 0.045, 0.025
+    eq = np.sqrt(b * c)
+    ratio = ellipsoid_added_mass(a, b, c)[2, 2] / ellipsoid_added_mass(a, eq, eq)[2, 2]
+    assert 1.6 < ratio < 2.0

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.special import elliprd
 
 from ..core.parameter_files import _Section
 
@@ -57,7 +58,7 @@ def hull_elements(sec: _Section, cg):
             ell["center_b"].append(prim["center"] - cg)
             ell["semi_axes"].append(prim["semi_axes"])
             ell["volume"].append(4.0 / 3.0 * math.pi * float(np.prod(prim["semi_axes"])))
-            ell["added_mass"].append(translate_added_mass(spheroid_added_mass(sec, prim), prim["center"] - cg))
+            ell["added_mass"].append(translate_added_mass(hull_ellipsoid_added_mass(sec, prim), prim["center"] - cg))
             continue
         half = prim["half"]
         n = np.maximum(1, np.round(2 * half / cell).astype(int))
@@ -95,22 +96,46 @@ def spheroid_k_factors(a: float, b: float):
     return k1, k2, kp
 
 
-def spheroid_added_mass(sec: _Section, prim, rho=1000.0):
-    """6x6 added mass (positive, Fossen's -X_udot etc.) of an ellipsoid about its centre.
+def ellipsoid_coefficients(a: float, b: float, c: float):
+    """Lamb's integrals (alpha0, beta0, gamma0) of an ellipsoid with semi-axes a, b, c (Lamb 1932,
+    art. 114 and 373): alpha0 = a b c int_0^inf dl / ((a^2 + l) D), D^2 = (a^2 + l)(b^2 + l)(c^2 + l),
+    that is (2/3) a b c R_D(b^2, c^2, a^2) with Carlson's symmetric integral R_D (SciPy). They add up
+    to 2; a sphere has 2/3 each."""
+    abc = a * b * c
+    return (2.0 / 3.0 * abc * float(elliprd(b * b, c * c, a * a)), 2.0 / 3.0 * abc * float(elliprd(c * c, a * a, b * b)),
+            2.0 / 3.0 * abc * float(elliprd(a * a, b * b, c * c)))
 
-    The two small semi-axes are replaced by their geometric mean (an equivalent prolate
-    spheroid of the same volume), a documented shortcut; the long axis must be x.
-    """
+
+def ellipsoid_added_mass(a: float, b: float, c: float, rho=1000.0):
+    """6x6 added mass (positive, Fossen's -X_udot etc.) of a solid ellipsoid with semi-axes a, b, c
+    along x, y, z, about its centre, in an unbounded fluid (Lamb 1932, art. 373):
+
+        m_x = alpha0 / (2 - alpha0) rho V   (and cyclically)
+        I_x = rho V / 5 (b^2 - c^2)^2 (gamma0 - beta0) / (2 (b^2 - c^2) + (b^2 + c^2)(beta0 - gamma0))
+
+    (zero for rotation about an axis of symmetry). A prolate spheroid gives ``spheroid_k_factors``."""
+    al, be, ga = ellipsoid_coefficients(a, b, c)
+    m = rho * 4.0 / 3.0 * math.pi * a * b * c
+    coef = (al, be, ga)
+    axes = (a * a, b * b, c * c)
+
+    def rot(i):
+        j, k = (i + 1) % 3, (i + 2) % 3  # about axis i: the other two, in cyclic order
+        d = axes[j] - axes[k]
+        if abs(d) <= 1e-12 * max(axes):
+            return 0.0
+        return m / 5.0 * d * d * (coef[k] - coef[j]) / (2.0 * d + (axes[j] + axes[k]) * (coef[j] - coef[k]))
+
+    return np.diag([al / (2 - al) * m, be / (2 - be) * m, ga / (2 - ga) * m, rot(0), rot(1), rot(2)])
+
+
+def hull_ellipsoid_added_mass(sec: _Section, prim, rho=1000.0):
+    """6x6 added mass of a hull ellipsoid about its centre (``ellipsoid_added_mass`` of its own
+    semi-axes: the real cross-section, not an equivalent spheroid)."""
     a, b, c = prim["semi_axes"]
-    if a < max(b, c) * (1 - 1e-12):
-        sec.fail(f"hull.{prim['name']}.semi_axes", "the longest semi-axis must be along x (prolate spheroid added mass)")
-    if min(b, c) < 1e-3 * a:
+    if min(a, b, c) < 1e-3 * max(a, b, c):
         sec.fail(f"hull.{prim['name']}.semi_axes", "a semi-axis under 1/1000 of the longest (not a hull)")
-    b_eq = math.sqrt(b * c)
-    k1, k2, kp = spheroid_k_factors(a, b_eq)
-    m = rho * 4.0 / 3.0 * math.pi * a * b_eq * b_eq
-    I_t = m * (a * a + b_eq * b_eq) / 5.0
-    return np.diag([k1 * m, k2 * m, k2 * m, 0.0, kp * I_t, kp * I_t])
+    return ellipsoid_added_mass(a, b, c, rho)
 
 
 def skew(r):
