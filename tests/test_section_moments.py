@@ -78,35 +78,42 @@ CASES = [(medium, k, motion) for medium in ("water", "air") for k in (0.1, 0.5, 
          for motion in ("pitch", "heave")]
 
 
-@pytest.fixture(scope="module", params=[0.0, 0.25, 0.5], ids=lambda h: f"hinge{h:g}c")
-def section_cases(request):
-    """All CASES for one hinge position (one compilation: the cases are a batch)."""
-    hinge = request.param
-    p = load(wing_vehicle(SPAN, CHORD, 4, hinge, polar="thin-airfoil"))
+HINGES = (0.0, 0.25, 0.5)  # hinge positions (chords behind the leading edge)
+
+
+@pytest.fixture(scope="module")
+def section_cases():
+    """All CASES at every hinge position, in one compilation: the three vehicles (which differ
+    only in their numbers) and the cases are a batch."""
+    ps = [load(wing_vehicle(SPAN, CHORD, 4, h, polar="thin-airfoil")) for h in HINGES]
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), *ps)
     alpha0, h0 = np.radians(1.0), 0.002  # small: linear theory
     height = jnp.array([WATER_DEPTH if m == "water" else AIR_HEIGHT for m, _, _ in CASES])
     ks = jnp.array([k for _, k, _ in CASES])
     pitch = jnp.array([m == "pitch" for _, _, m in CASES])
-    run = jax.jit(jax.vmap(lambda z, k, is_p: harmonic_loads(p, z, k, jnp.where(is_p, alpha0, 0.0),
-                                                              jnp.where(is_p, 0.0, h0))))
-    phase, loads = (np.asarray(x) for x in run(height, ks, pitch))
-    L, M = np.array([amplitudes(ph, x) for ph, x in zip(phase, loads, strict=True)]).T
-    return hinge, alpha0, h0, L, M
+    cases = jax.vmap(lambda p, z, k, is_p: harmonic_loads(p, z, k, jnp.where(is_p, alpha0, 0.0), jnp.where(is_p, 0.0, h0)),
+                     in_axes=(None, 0, 0, 0))
+    phase, loads = (np.asarray(x) for x in jax.jit(jax.vmap(cases, in_axes=(0, None, None, None)))(stacked, height, ks,
+                                                                                                     pitch))
+    L, M = np.array([[amplitudes(ph, x) for ph, x in zip(phase[i], loads[i], strict=True)]
+                     for i in range(len(HINGES))]).transpose(2, 0, 1)
+    return alpha0, h0, L, M
 
 
+@pytest.mark.parametrize("hinge", range(len(HINGES)), ids=[f"hinge{h:g}c" for h in HINGES])
 @pytest.mark.parametrize("case", range(len(CASES)), ids=[f"{m}-k{k:g}-{x}" for m, k, x in CASES])
-def test_lift_and_moment_match_theodorsen(section_cases, case):
-    hinge, alpha0, h0, L, M = section_cases
+def test_lift_and_moment_match_theodorsen(section_cases, hinge, case):
+    alpha0, h0, L, M = section_cases
     medium, k, motion = CASES[case]
     rho = float(env.rho_water if medium == "water" else env.rho_air)
-    a = 2 * hinge - 1
+    a = 2 * HINGES[hinge] - 1
     L_ref, M_ref = theodorsen(rho, k, a, alpha0 if motion == "pitch" else 0.0, h0 if motion == "heave" else 0.0)
     L_ref, M_ref = L_ref * SPAN, M_ref * SPAN
-    assert abs(L[case] - L_ref) < 0.05 * abs(L_ref)  # amplitude and phase
+    assert abs(L[hinge, case] - L_ref) < 0.05 * abs(L_ref)  # amplitude and phase
     # the moment about a pitch axis can pass through zero where the lift does not (a = -1/2 in
     # heave: only the non-circulatory part is left): compare on the scale of the lift's moment arm
     scale = max(abs(M_ref), B * abs(L_ref) / 4)
-    assert abs(M[case] - M_ref) < 0.05 * scale
+    assert abs(M[hinge, case] - M_ref) < 0.05 * scale
 
 
 def steady_center_of_pressure(height, alpha, hinge=0.5, duration=3.0, dt=1e-3):
