@@ -28,6 +28,16 @@ EXIT_BAD_INPUT = 2
 EXIT_RUN_FAILED = 3
 
 
+def _write_json(path, obj) -> int:
+    """Write obj as JSON to path: 0, or one clear message and EXIT_BAD_INPUT."""
+    try:
+        Path(path).write_text(json.dumps(obj, indent=2) + "\n")
+    except OSError as e:
+        print(f"zspuffin: error: cannot write {path}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return 0
+
+
 def _vehicle_options(p, set_help: str | None, vehicle_help: str = "vehicle TOML file (default: the built-in ZS-Puffin)"):
     """The --vehicle FILE and (if set_help) --set PATH=VALUE options shared by the subcommands."""
     p.add_argument("--vehicle", default=None, metavar="FILE", help=vehicle_help)
@@ -224,11 +234,7 @@ def _rotors(args) -> int:
             print(f"  {r['duty']:8.2f} {r['thrust_N']:9.2f} {r['total_thrust_N']:8.2f} {r['speed_rpm']:7.0f} {r['current_A']:9.1f} "
                   f"{r['battery_V']:9.2f} {r['shaft_power_W']:8.1f} {r['electrical_power_W']:10.1f}")
     if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(table, indent=2) + "\n")
-        except OSError as e:
-            print(f"zspuffin: error: cannot write {args.json}: {e.strerror or e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+        return _write_json(args.json, table)
     return 0
 
 
@@ -274,11 +280,7 @@ def _trim(args) -> int:
 
         finite = lambda v: None if isinstance(v, float) and not math.isfinite(v) else v  # (JSON has no NaN)
         out = [{k: finite(v) for k, v in r.items() if k != "x"} for r in rows]
-        try:
-            Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
-        except OSError as e:
-            print(f"zspuffin: error: cannot write {args.json}: {e.strerror or e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+        return _write_json(args.json, out)
     return 0
 
 
@@ -314,11 +316,7 @@ def _foil(args) -> int:
         cp = res["center_of_pressure_chord"]
         print(f"  center_of_pressure_chord {'-' if cp is None else f'{cp:.4f}'} (from the leading edge, in chords)")
     if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
-        except OSError as e:
-            print(f"zspuffin: error: cannot write {args.json}: {e.strerror or e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+        return _write_json(args.json, res)
     return 0
 
 
