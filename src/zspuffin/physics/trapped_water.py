@@ -25,7 +25,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..core.rows import cross_rows
-from .moving_masses import generalised, point_mass_blocks, point_mass_forces
+from .moving_masses import point_mass_blocks, point_mass_forces
+from .strips import strip_wrench
 
 
 def trapped_water_rate(p, k, env, im, trapped):
@@ -57,4 +58,4 @@ def trapped_water_loads(k, g, env, R, im, trapped, rate_in, v, om, cur, strip_ra
     if strip_rate is not None:
         u = tuple(u[i] + strip_rate * e[i] for i in range(3))
     f = tuple(f[i] + lift * R[2][i] - rate_in * (u[i] - cur[i]) for i in range(3))
-    return generalised(f, r, e if strip_rate is not None else None, _onehot(k))
+    return strip_wrench(k, g, f, (0.0, 0.0, 0.0), strip_rate is not None)  # forces at the mid-chords
