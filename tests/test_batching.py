@@ -172,6 +172,30 @@ def test_same_inputs_give_bit_identical_outputs():
             assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
 
 
+def test_one_compilation_serves_every_duration_and_segments_join_to_the_one_loop():
+    """Outside jit a rollout runs its compiled loop in segments (``engine.SEGMENT_STEPS`` control
+    steps each): another duration compiles nothing new, and a run of two segments (failing in
+    the first: the second must keep its status and its frozen rows) equals the one loop of its
+    whole length that the same rollout runs inside jit."""
+    from zspuffin.sim import engine
+
+    p, s, env = PASSIVE, _states("passive")[2], ENV
+    u = replace(U, throttle=jnp.array([0.6, 0.6]))
+    rollout(p, env, s, Hold(), u, 0.05)
+    before = engine.advance_jit._cache_size()
+    n = engine.SEGMENT_STEPS + 57  # two segments, the second partly used
+    long = rollout(p, env, s, Hold(), u, n * 0.01, t0=T0)
+    assert engine.advance_jit._cache_size() == before  # (the other duration and t0: no new compilation)
+    inside = jax.jit(lambda p, e, s, u, t0: rollout(p, e, s, Hold(), u, n * 0.01, t0=t0))(p, env, s, u, T0)
+    _close(long, inside, 1e-12, 1e-13)
+    assert long.time.shape == (n + 1,) and long.state.position_e.shape == (n + 1, 3)
+    # it left the world (below its floor, 1 m deep) in the first segment: rows frozen after, through the second
+    assert int(long.status) == STATUS_OUT_OF_BOUNDS and float(long.fail_time) < T0 + engine.SEGMENT_STEPS * 0.01
+    k = int(round((float(long.fail_time) - T0) / 0.01))
+    assert np.ptp(np.asarray(long.state.position_e[k:]), axis=0).max() == 0.0
+    assert np.ptp(np.asarray(long.state.position_e[:k]), axis=0).max() > 1.0
+
+
 def test_an_unhealthy_initial_state_fails_at_the_start():
     """Non-finite, or outside the world: the status says which, the failure time is the start,
     and the last healthy state is the initial one (there being no other)."""
@@ -366,8 +390,9 @@ def test_batches_split_over_two_cpu_devices_give_the_one_device_answer():
     ]
     for f in cases:
         one, two = f(1), f(2)
-        assert len(jax.tree.leaves(one)[0].sharding.device_set) == 1
-        assert len(jax.tree.leaves(two)[0].sharding.device_set) == 2
+        # the final states stay where the devices computed them (the recorded rows are joined on the host)
+        assert len(one.final_state.position_e.sharding.device_set) == 1
+        assert len(two.final_state.position_e.sharding.device_set) == 2
         assert np.ptp(np.asarray(one.final_state.position_e[:, 2])) > 0.05  # different runs
         for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
             np.testing.assert_allclose(y, x, rtol=1e-12, atol=1e-13)

@@ -157,14 +157,11 @@ def _init(controller, inputs, state):
     return controller.init(inputs, state)
 
 
-def _chunks(n_ctrl: int, ctrl_dt: float, target_s: float = 2.0):
-    """Split n_ctrl control steps into equal chunks (so that one compilation serves all)."""
-    want = min(max(1, round(n_ctrl * ctrl_dt / target_s)), n_ctrl)
-    for d in range(n_ctrl):  # the divisor of n_ctrl nearest to want (the smaller one on a tie)
-        for k in (want - d, want + d):
-            if 1 <= k <= n_ctrl and n_ctrl % k == 0:
-                return k, n_ctrl // k
-    return 1, n_ctrl
+def _chunks(n_ctrl: int, ctrl_dt: float, target_s: float = 2.0) -> list[int]:
+    """Control steps of each rollout call: about ``target_s`` at a time, the rest last (one
+    compilation serves them all: the engine's loop takes any duration)."""
+    per = max(1, round(target_s / ctrl_dt))
+    return [min(per, n_ctrl - j) for j in range(0, n_ctrl, per)]
 
 
 def run_scenario(name: str, *, duration: float | None = None, vehicle: str | None = None,
@@ -240,17 +237,18 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         if got is not None:
             (inputs, own), controller = got, Supervisor()
 
-    n_chunks, per = _chunks(n_ctrl, ctrl_dt)
-    chunk_s = per * ctrl_dt
+    chunks = _chunks(n_ctrl, ctrl_dt)
+    chunk_s = chunks[0] * ctrl_dt
     times, states, controls, ctrl_states = [], [], [], []
     cs = _init(controller, inputs, state)
     status, fail_time = STATUS_OK, None
     t_start = time.perf_counter()
     bar = None
-    if progress and n_chunks > 1:
-        bar = tqdm(total=n_chunks * chunk_s, unit="sim s", delay=2.0, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
-    for i in range(n_chunks):
-        tr = rollout(p_run, env_run, state, controller, inputs, chunk_s, sim_dt, ctrl_dt, t0=i * chunk_s, ctrl_state0=cs)
+    if progress and len(chunks) > 1:
+        bar = tqdm(total=n_ctrl * ctrl_dt, unit="sim s", delay=2.0, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+    for i, steps in enumerate(chunks):
+        tr = rollout(p_run, env_run, state, controller, inputs, steps * ctrl_dt, sim_dt, ctrl_dt, t0=i * chunk_s,
+                     ctrl_state0=cs)
         tr = jax.device_get(tr)
         sl = slice(0 if i == 0 else 1, None)
         times.append(tr.time[sl])
@@ -259,7 +257,7 @@ def run_scenario(name: str, *, duration: float | None = None, vehicle: str | Non
         ctrl_states.append(jax.tree.map(lambda a: a[sl], tr.ctrl_states))
         state, cs = tr.final_state, tr.final_ctrl_state
         if bar is not None:
-            bar.update(chunk_s)
+            bar.update(steps * ctrl_dt)
         if int(tr.status) != STATUS_OK:
             status, fail_time = int(tr.status), float(tr.fail_time)
             break

@@ -9,8 +9,6 @@ threshold (docs/speed.md).
 
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,9 +16,20 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from ..config import all_cores
-from ..core.types import Environment, State, VehicleParams, complete_state, replace
+from ..core.types import Environment, State, VehicleParams, complete_state
 from ..physics.derivative import HELD_SERVO_MODELS
-from .engine import Trajectory, check_controller_rate, rollout, run, steps_for
+from .engine import (
+    Trajectory,
+    advance,
+    assemble,
+    check_controller_rate,
+    drive,
+    segment_length,
+    start,
+    start_jit,
+    steps_for,
+    tracing,
+)
 
 # a chunk's RK4 loop must stay under XLA:CPU's single-function threshold (config.XLA_CPU_BACKEND_OPTIONS,
 # 8 MiB): 32 vehicles of 40 strips in float64 do (64 do not, measured 2026-12-15); fewer strips or
@@ -68,43 +77,45 @@ def over_devices(fn, batch: int, devices: int | None, in_specs, out_specs):
                          check_vma=False)
 
 
-def _run_chunked(params, env, states, controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0, batched_inputs, record,
-                 unroll, devices, chunk, ctrl_state0=None) -> Trajectory:
-    """``run`` with the batch split over the CPU devices and each device's share run in chunks of
-    ``chunk`` vehicles one after the other. A batch larger than a chunk is padded (with copies of
-    its last vehicle, dropped from the result) to a whole number of chunks on every device."""
-    batch = states.position_e.shape[0]
-    n_dev = max(1, min(len(jax.devices("cpu")), devices or len(jax.devices("cpu"))))
-    padded = batch if batch <= chunk else -(-batch // (n_dev * chunk)) * n_dev * chunk
-    own_cs = ctrl_state0 is not None
-    if padded > batch:
-        pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], padded - batch, 0)])
-        states = jax.tree.map(pad, states)
-        inputs = jax.tree.map(pad, inputs) if batched_inputs else inputs
-        ctrl_state0 = jax.tree.map(pad, ctrl_state0) if own_cs else None
+def _advance_split(params, env, carry, controller, inputs, j0, count, n_ctrl, length, sub, sim_dt, ctrl_dt, t0,
+                   batched_inputs, record, unroll, devices, chunk, method, batched_params):
+    """``engine.advance`` with the batch split over the CPU devices and each device's share run in
+    chunks one after the other: with method "soa" chunks of ``chunk`` vehicles side by side (batch
+    last inside), with "map" one vehicle at a time (``chunk`` > 1: vmapped chunks of them)."""
 
-    def local(p, e, u, s, c):
-        b = s.position_e.shape[0]
-        go = lambda uu, ss, cc: run(p, e, ss, controller, uu, n_ctrl, sub, sim_dt, ctrl_dt, t0, batched_inputs,
-                                    record, unroll, cc if own_cs else None)
-        if chunk <= 0 or chunk >= b or b % chunk:
-            return go(u, s, c)
-        n = b // chunk
-        split = lambda a: a.reshape((n, chunk) + a.shape[1:])
-        own = jax.tree.map(split, u) if batched_inputs else None
-        out = jax.lax.map(lambda a: go(u if a[0] is None else a[0], a[1], a[2]),
-                          (own, jax.tree.map(split, s), jax.tree.map(split, c)))
-        return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
+    def local(p, e, u, c):
+        b = c[2].shape[0]
+        if method == "soa":
+            go = lambda uu, cc: advance(p, e, cc, controller, uu, j0, count, n_ctrl, length, sub, sim_dt, ctrl_dt, t0,
+                                        batched_inputs, record, unroll)
+            if chunk >= b or b % chunk:
+                return go(u, c)
+            n = b // chunk
+            split = lambda a: a.reshape((n, chunk) + a.shape[1:])
+            own = jax.tree.map(split, u) if batched_inputs else None
+            out = jax.lax.map(lambda a: go(u if a[0] is None else a[0], a[1]), (own, jax.tree.map(split, c)))
+            return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
+
+        def one(a):  # one vehicle: its own params and inputs where they are batched
+            pp, uu, cc = p if a[0] is None else a[0], u if a[1] is None else a[1], jax.tree.map(lambda x: x[None], a[2])
+            out = advance(pp, e, cc, controller, uu, j0, count, n_ctrl, length, sub, sim_dt, ctrl_dt, t0, False, record,
+                          unroll)
+            return jax.tree.map(lambda x: x[0], out)
+
+        own = (p if batched_params else None, u if batched_inputs else None, c)
+        return jax.lax.map(one, own, batch_size=None if chunk == 1 else chunk)
 
     lead = P("batch")
-    fn = over_devices(local, padded, devices, in_specs=(P(), P(), lead if batched_inputs else P(), lead, lead),
-                      out_specs=lead)
-    out = fn(params, env, inputs, states, ctrl_state0 if own_cs else ())
-    return jax.tree.map(lambda a: a[:batch], out) if padded > batch else out
+    fn = over_devices(local, carry[2].shape[0], devices, out_specs=lead,
+                      in_specs=(lead if batched_params else P(), P(), lead if batched_inputs else P(), lead))
+    return fn(params, env, inputs, carry)
 
 
-@partial(jax.jit, static_argnames=("controller", "duration", "sim_dt", "ctrl_dt", "unroll", "devices", "chunk",
-                                   "batched_params", "batched_inputs", "record", "method"))
+advance_split_jit = jax.jit(_advance_split, static_argnames=(
+    "controller", "length", "sub", "sim_dt", "ctrl_dt", "batched_inputs", "record", "unroll", "devices", "chunk",
+    "method", "batched_params"))
+
+
 def rollout_batch(params: VehicleParams, env: Environment, states: State, controller, inputs, duration: float,
                   sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, unroll: int = 1, devices: int | None = None,
                   chunk: int | None = None, batched_params: bool = False, batched_inputs: bool = False,
@@ -131,7 +142,8 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     vehicle's ``controller.init``. With ``record=False`` only the ends are kept (``time``,
     ``state``, ``controls`` and ``ctrl_states`` are None; final states, controller states,
     status and fail time remain), so a large batch over a long run does not hold every control
-    step in memory.
+    step in memory. Called outside jit the loop is compiled once for any duration, as ``rollout``'s
+    (a recording run goes in segments, ``engine.segment_length``).
     """
     if method not in ("auto", "soa", "map"):
         raise ValueError(f"method must be 'auto', 'soa' or 'map' (got {method!r})")
@@ -150,27 +162,34 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
         if sizes and sizes != {batch}:
             raise ValueError(f"batched {name} must stack {batch} vehicles on their leading axis, as the states "
                              f"(leading sizes {sorted(sizes, key=str)})")
+    n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
+    check_controller_rate(controller, ctrl_dt)
+    traced = tracing(params, env, states, inputs, t0, ctrl_state0)
     states = complete_state(jax.tree.map(lambda a: a[0], params) if batched_params else params, states)
-    t0 = jnp.asarray(t0, states.position_e.dtype)
-    if method == "soa":
-        n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
-        check_controller_rate(controller, ctrl_dt)
-        return _run_chunked(params, env, states, controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0,
-                            batched_inputs, record, unroll, devices, chunk, ctrl_state0)
-    own_cs = ctrl_state0 is not None
-
-    def local(p, u, s, c):
-        own = (p if batched_params else None, u if batched_inputs else None, s, c)  # what is per vehicle
-        shared = lambda a, whole: whole if a is None else a
-
-        def one(a):
-            traj = rollout(shared(a[0], p), env, a[2], controller, shared(a[1], u), duration, sim_dt, ctrl_dt, t0,
-                           ctrl_state0=a[3] if own_cs else None, unroll=unroll)
-            return traj if record else replace(traj, time=None, state=None, controls=None, ctrl_states=None)
-
-        return jax.lax.map(one, own, batch_size=None if chunk == 1 else chunk)
-
-    lead = P("batch")
-    fn = over_devices(local, batch, devices, in_specs=(lead if batched_params else P(),
-                                                       lead if batched_inputs else P(), lead, lead), out_specs=lead)
-    return fn(params, inputs, states, ctrl_state0 if own_cs else ())
+    dtype = states.position_e.dtype
+    padded = batch
+    if method == "soa":  # a batch larger than a chunk: padded (copies of its last vehicle) to whole chunks on every device
+        n_dev = max(1, min(len(jax.devices("cpu")), devices or len(jax.devices("cpu"))))
+        padded = batch if batch <= chunk else -(-batch // (n_dev * chunk)) * n_dev * chunk
+    if padded > batch:
+        pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], padded - batch, 0)])
+        states = jax.tree.map(pad, states)
+        inputs = jax.tree.map(pad, inputs) if batched_inputs else inputs
+        ctrl_state0 = None if ctrl_state0 is None else jax.tree.map(pad, ctrl_state0)
+    t0 = (jnp if traced else np).asarray(t0, dtype)
+    statics = {"sub": sub, "sim_dt": sim_dt, "ctrl_dt": ctrl_dt, "batched_inputs": batched_inputs, "record": record,
+                   "unroll": unroll, "devices": devices, "chunk": chunk, "method": method, "batched_params": batched_params}
+    if traced:
+        carry0 = start(env, states, controller, inputs, t0, batched_inputs, ctrl_state0)
+        carry, records = _advance_split(params, env, carry0, controller, inputs, 0, n_ctrl + 1, n_ctrl,
+                                        n_ctrl + 1 if record else None, t0=t0, **statics)
+        traj = assemble(carry0, carry, records, n_ctrl, t0, ctrl_dt)
+    else:
+        carry0 = start_jit(env, states, controller, inputs, t0, batched_inputs=batched_inputs, ctrl_state0=ctrl_state0)
+        length = segment_length(carry0, record)
+        step = lambda c, j0, count: advance_split_jit(params, env, c, controller, inputs, j0, count, jnp.int32(n_ctrl),
+                                                       length, t0=t0, **statics)
+        carry, records = drive(carry0, step, n_ctrl, length, record)
+        host = lambda tree: jax.tree.map(np.asarray, tree)
+        traj = jax.tree.map(jnp.asarray, assemble(host(carry0), carry, records, n_ctrl, t0, ctrl_dt, xp=np))
+    return jax.tree.map(lambda a: a[:batch], traj) if padded > batch else traj

@@ -5,21 +5,34 @@ all vehicles at once (``jax.vmap``) at each control step; its commands are held 
 integrates the batch in the physics' batch-last layout (``physics.derivative``); with ideal
 servos the wing geometry is built once per control step (``physics.hold``). ``rollout`` is
 ``run`` for one vehicle (a batch of one).
+
+The loop is ``start`` (the carry at t0), ``advance`` (control steps j0 <= j < j0 + count, the
+step indices traced) and ``assemble`` (the Trajectory). Called outside jit, ``rollout`` and
+``rollout_batch`` compile ``advance`` once and call it in segments of SEGMENT_STEPS control steps
+(without recording, once): one compilation per vehicle structure, controller and batch shape
+serves every duration, start time and initial state. Inside jit the same loop runs as one.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from functools import partial
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core.integrators import rk4_step
 from ..core.rows import REDUCE_ROWS
-from ..core.types import Controls, Environment, State, VehicleParams, complete_state, pytree
+from ..core.types import (
+    Controls,
+    Environment,
+    State,
+    VehicleParams,
+    complete_state,
+    pytree,
+)
 from ..physics.constants import vehicle_constants
 from ..physics.derivative import HELD_SERVO_MODELS, derivative, from_rows, hold, to_rows
 from ..physics.strips import section_model
@@ -202,17 +215,12 @@ def _where_batch(good, a, b):
     return jnp.where(good.reshape(good.shape + (1,) * (a.ndim - 1)), a, b)
 
 
-def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n_ctrl: int, sub: int,
-        sim_dt: float, ctrl_dt: float, t0, batched_inputs: bool = False, record: bool = True,
-        unroll: int = 1, ctrl_state0=None) -> Trajectory:
-    """Integrate a batch of complete states (batch in front): n_ctrl + 1 control steps (the last
-    only asks the controller for its next command: the trajectory's last row of controls), the
-    controller called for the whole batch (``jax.vmap``), zero-order hold, RK4, health per
-    vehicle. ``ctrl_state0``: the controllers' initial states, batch in front (default:
-    ``controller.init`` of each vehicle). Returns a Trajectory with the batch in front; with
-    ``record=False`` its time, state, controls and controller states are None.
-    """
-    k = vehicle_constants(p)
+def start(env: Environment, states: State, controller, inputs, t0, batched_inputs: bool = False,
+          ctrl_state0=None):
+    """The loop's carry at t0 for a batch of complete states (batch in front): (states, controller
+    states, status, fail time). ``ctrl_state0``: the controllers' initial states, batch in front
+    (default: ``controller.init`` of each vehicle). An unhealthy state fails at t0 (and stays the
+    "last" state, there being no other)."""
     dtype = states.position_e.dtype
     in_u = 0 if batched_inputs else None
     cs0 = jax.vmap(controller.init, in_axes=(in_u, 0))(inputs, states)  # (unused if ctrl_state0 is given)
@@ -220,17 +228,35 @@ def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n
         ref = jax.tree.map(lambda a: a[0], cs0)
         check_ctrl_state(controller, ctrl_state0, ref, states.position_e.shape[0])
         cs0 = ctrl_state0
+    finite0, inside0 = healthy_rows(to_rows(states), env)
+    status0 = jnp.where(~finite0, STATUS_NONFINITE, jnp.where(~inside0, STATUS_OUT_OF_BOUNDS, STATUS_OK)).astype(jnp.int32)
+    fail0 = jnp.where(status0 != STATUS_OK, t0, jnp.full(status0.shape, jnp.nan, dtype))
+    return states, cs0, status0, fail0
+
+
+def advance(p: VehicleParams, env: Environment, carry, controller, inputs, j0, count, n_ctrl, length: int | None,
+            sub: int, sim_dt: float, ctrl_dt: float, t0, batched_inputs: bool = False, record: bool = True,
+            unroll: int = 1):
+    """Control steps j0 <= j < j0 + count of a run of n_ctrl + 1 (the last only asks the controller
+    for its next command: the trajectory's last row of controls) from ``carry`` (``start``'s): the
+    controller called for the whole batch (``jax.vmap``), zero-order hold, RK4, health per vehicle.
+    j0, count and n_ctrl may be traced: one compilation serves any duration. Returns the carry and,
+    with ``record``, the states, controls and controller states after each step, batch in front
+    and ``length`` (>= count) rows (rows from count on are zeros); else None.
+    """
+    states, cs, status, t_fail = carry
+    k = vehicle_constants(p)
+    dtype = states.position_e.dtype
+    last = jnp.asarray(n_ctrl).astype(dtype)  # (the step index j is a number of dtype)
+    in_u = 0 if batched_inputs else None
     call = jax.vmap(controller, in_axes=(in_u, 0, None, 0))
-    x0 = to_rows(states)
     # commands shared by the whole batch (a Hold of shared inputs): one held geometry for all, with a
     # batch axis of 1 (the vehicle's constants broadcast along the batch, as (S, 1) arrays)
     shared = None
     if getattr(controller, "commands_are_inputs", False) and not batched_inputs:
         shared = hold(p, k, (jnp.asarray(inputs.throttle, dtype)[:, None], jnp.asarray(inputs.wing_angle_rad, dtype)[:, None]))
-    layout = []  # the recorded tree's shapes and dtypes, noted when the scan traces its body
 
-    def control_step(carry, j):
-        x, cs, status, t_fail = carry
+    def control_step(j, x, cs, status, t_fail):
         t = t0 + j * ctrl_dt
         cs_new, u = call(inputs, cs, t, from_rows(x))
         cu = (u.throttle.T, u.wing_angle_rad.T)
@@ -238,38 +264,117 @@ def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n
         new, _ = jax.lax.scan(lambda s, i: (rk4_rows(p, env, k, s, held, t + i * sim_dt, sim_dt), None),
                               _held_start(p, x, cu), jnp.arange(sub, dtype=dtype), unroll=unroll)
         finite, inside = healthy_rows(new, env)
-        active = j < n_ctrl
+        active = j < last
         new_status = jnp.where((status != STATUS_OK) | ~active, status,
                                jnp.where(~finite, STATUS_NONFINITE, jnp.where(~inside, STATUS_OUT_OF_BOUNDS, STATUS_OK)))
         good = (new_status == STATUS_OK) & active
         x_out = tuple(jnp.where(good, a, b) for a, b in zip(new, x, strict=True))
         cs_out = jax.tree.map(lambda a, b: _where_batch(good, a, b), cs_new, cs)
         t_fail = jnp.where((status == STATUS_OK) & (new_status != STATUS_OK), t + ctrl_dt, t_fail)
-        if not record:
-            return (x_out, cs_out, new_status, t_fail), None
         rec = jax.tree.map(jnp.asarray, (from_rows(x_out), u, cs_out))  # (a controller may give numbers)
-        layout.append(jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), rec))  # at trace time
-        return (x_out, cs_out, new_status, t_fail), _pack(rec, dtype, batched=True)
+        return x_out, cs_out, new_status, t_fail, rec
 
-    batch = states.position_e.shape[0]
-    # an unhealthy initial state fails at t0 (and stays the "last" state, there being no other)
-    finite0, inside0 = healthy_rows(x0, env)
-    status0 = jnp.where(~finite0, STATUS_NONFINITE, jnp.where(~inside0, STATUS_OUT_OF_BOUNDS, STATUS_OK)).astype(jnp.int32)
-    fail0 = jnp.where(status0 != STATUS_OK, t0, jnp.full((batch,), jnp.nan, dtype))
-    (x, cs_final, status, t_fail), packed = jax.lax.scan(control_step, (x0, cs0, status0, fail0),
-                                                         jnp.arange(n_ctrl + 1, dtype=dtype))
-    final = from_rows(x)
-    if not record:
-        return Trajectory(None, None, None, None, status, t_fail, final, cs_final)
-    st, us, css = _unpack(packed, layout[-1], dtype, batched=True)
+    x0 = to_rows(states)
+    def rec_like():  # what control_step records (its states have the carry's shapes), without the physics
+        cs_new, u = call(inputs, cs, t0 + jnp.asarray(j0, dtype) * ctrl_dt, states)
+        cs_out = jax.tree.map(lambda a, b: _where_batch(status == STATUS_OK, a, b), cs_new, cs)
+        return jax.tree.map(jnp.asarray, (states, u, cs_out))
+
+    if record:  # one packed vector per control step: one in-place update of one buffer (``_pack``)
+        like = jax.eval_shape(rec_like)
+        buf0 = jax.tree.map(lambda a: jnp.zeros((length,) + a.shape, a.dtype),
+                            _pack(jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), like), dtype, batched=True))
+    else:
+        like, buf0 = None, ()
+
+    def body(i, c):
+        x, cs, status, t_fail, buf = c
+        x, cs, status, t_fail, rec = control_step((j0 + i).astype(dtype), x, cs, status, t_fail)
+        if record:
+            buf = jax.tree.map(lambda b, r: jax.lax.dynamic_update_index_in_dim(b, r, i, 0), buf,
+                               _pack(rec, dtype, batched=True))
+        return x, cs, status, t_fail, buf
+
+    x, cs, status, t_fail, buf = jax.lax.fori_loop(0, count, body, (x0, cs, status, t_fail, buf0))
+    return (from_rows(x), cs, status, t_fail), (_unpack(buf, like, dtype, batched=True) if record else None)
+
+
+def assemble(carry0, carry, records, n_ctrl: int, t0, ctrl_dt: float, xp=jnp) -> Trajectory:
+    """The Trajectory of a run from ``carry0`` (``start``'s) to ``carry`` with the records of its
+    n_ctrl + 1 steps (batch in front, or None without record); ``xp``: jax.numpy, or numpy for
+    arrays outside jit."""
+    states0, cs0 = carry0[:2]
+    states, cs, status, t_fail = carry
+    if records is None:
+        return Trajectory(None, None, None, None, status, t_fail, states, cs)
+    st, us, css = records
+    batch = status.shape[0]
     # row k of controls is what was applied from time k on; the last row what would follow
-    cat = lambda a, b: jnp.concatenate([a[:, None], b[:, :n_ctrl]], 1)
-    times = jnp.concatenate([t0[None], (t0 + jnp.arange(n_ctrl, dtype=dtype) * ctrl_dt) + ctrl_dt])
-    return Trajectory(jnp.broadcast_to(times, (batch, n_ctrl + 1)), jax.tree.map(cat, states, st), us,
-                      jax.tree.map(cat, cs0, css), status, t_fail, final, cs_final)
+    cat = lambda a, b: xp.concatenate([a[:, None], b[:, :n_ctrl]], 1)
+    t0 = xp.asarray(t0)
+    times = xp.concatenate([t0[None], (t0 + xp.arange(n_ctrl, dtype=t0.dtype) * ctrl_dt) + ctrl_dt])
+    return Trajectory(xp.broadcast_to(times, (batch, n_ctrl + 1)), jax.tree.map(cat, states0, st), us,
+                      jax.tree.map(cat, cs0, css), status, t_fail, states, cs)
 
 
-@partial(jax.jit, static_argnames=("controller", "duration", "sim_dt", "ctrl_dt", "unroll"))
+def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n_ctrl: int, sub: int,
+        sim_dt: float, ctrl_dt: float, t0, batched_inputs: bool = False, record: bool = True,
+        unroll: int = 1, ctrl_state0=None) -> Trajectory:
+    """Integrate a batch of complete states (batch in front) for n_ctrl control steps in one loop
+    (``start``, ``advance``, ``assemble``: the form for use inside jit; ``rollout`` and
+    ``rollout_batch`` called outside it run the same loop in segments). Returns a Trajectory with
+    the batch in front; with ``record=False`` its time, state, controls and controller states are None.
+    """
+    carry0 = start(env, states, controller, inputs, t0, batched_inputs, ctrl_state0)
+    carry, records = advance(p, env, carry0, controller, inputs, 0, n_ctrl + 1, n_ctrl, n_ctrl + 1, sub, sim_dt,
+                             ctrl_dt, t0, batched_inputs, record, unroll)
+    return assemble(carry0, carry, records, n_ctrl, t0, ctrl_dt)
+
+
+# --------------------------------------------------------------------------- runs in segments
+SEGMENT_STEPS = 200  # control steps per call of a recording run's compiled loop (any duration: one compilation)
+SEGMENT_BYTES = 64 * 2**20  # at most this much recorded per call: a large batch records shorter segments
+
+
+def tracing(*trees) -> bool:
+    """Whether any leaf is a tracer (called inside jit, vmap or grad)."""
+    return any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(trees))
+
+
+def segment_length(carry, record: bool) -> int | None:
+    """Control steps per call: SEGMENT_STEPS, halved until a segment's records of this batch fit
+    SEGMENT_BYTES (the states and controller states, and as much again for the controls); None
+    without record (one call runs the whole duration)."""
+    if not record:
+        return None
+    row = 2 * sum(a.size * a.dtype.itemsize for a in jax.tree.leaves(carry[:2]))
+    length = SEGMENT_STEPS
+    while length > 1 and length * row > SEGMENT_BYTES:
+        length //= 2
+    return length
+
+
+def drive(carry0, step, n_ctrl: int, length: int | None, record: bool):
+    """Run ``step(carry, j0, count)`` (a compiled ``advance``) over the n_ctrl + 1 steps, at most
+    ``length`` per call (all in one without record); the final carry and the records joined on
+    the host (numpy, batch in front), or None."""
+    i32 = lambda v: jnp.asarray(v, jnp.int32)
+    if not record:
+        carry, _ = step(carry0, i32(0), i32(n_ctrl + 1))
+        return carry, None
+    carry, pieces = carry0, []
+    for j0 in range(0, n_ctrl + 1, length):
+        count = min(length, n_ctrl + 1 - j0)
+        carry, rec = step(carry, i32(j0), i32(count))
+        pieces.append(jax.tree.map(lambda a, n=count: np.asarray(a)[:, :n], rec))
+    return carry, jax.tree.map(lambda *xs: np.concatenate(xs, 1), *pieces)
+
+
+start_jit = jax.jit(start, static_argnames=("controller", "batched_inputs"))
+advance_jit = jax.jit(advance, static_argnames=("controller", "length", "sub", "sim_dt", "ctrl_dt", "batched_inputs",
+                                             "record", "unroll"))
+
+
 def rollout(params: VehicleParams, env: Environment, state0: State, controller, inputs, duration: float,
             sim_dt: float = 1e-3, ctrl_dt: float = 1e-2, t0=0.0, ctrl_state0=None, unroll: int = 1) -> Trajectory:
     """Simulate one vehicle for ``duration`` seconds: RK4 at sim_dt, controller every ctrl_dt
@@ -279,17 +384,33 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
     ``__call__(inputs, ctrl_state, t, state) -> (ctrl_state, controls)``, and optionally
     ``check_ctrl_dt(ctrl_dt)``, which raises ValueError (at trace time) for a rate it cannot run at.
     ``ctrl_state0``: the controller's initial state (default ``controller.init``).
+
+    Called outside jit, the loop runs compiled in segments of SEGMENT_STEPS control steps: one
+    compilation serves every duration (and t0, and initial state) of the same vehicle structure and
+    controller. Inside jit it is one loop of the run's length.
     """
     n_ctrl, sub = steps_for(duration, sim_dt, ctrl_dt)
     check_controller_rate(controller, ctrl_dt)
     state0 = complete_state(params, state0)
     if ctrl_state0 is not None:
         check_ctrl_state(controller, ctrl_state0, controller.init(inputs, state0))
-    t0 = jnp.asarray(t0, state0.position_e.dtype)
+    dtype = state0.position_e.dtype
     one = lambda tree: jax.tree.map(lambda a: jnp.asarray(a)[None], tree)
-    traj = run(params, env, one(state0), controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0, record=True,
-               unroll=unroll, ctrl_state0=None if ctrl_state0 is None else one(ctrl_state0))
-    return jax.tree.map(lambda a: a[0], traj)
+    cs0 = None if ctrl_state0 is None else one(ctrl_state0)
+    if tracing(params, env, state0, inputs, t0, ctrl_state0):
+        t0 = jnp.asarray(t0, dtype)
+        traj = run(params, env, one(state0), controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0, unroll=unroll,
+                   ctrl_state0=cs0)
+        return jax.tree.map(lambda a: a[0], traj)
+    t0 = np.asarray(t0, dtype)
+    carry0 = start_jit(env, one(state0), controller, inputs, t0, ctrl_state0=cs0)
+    length = segment_length(carry0, True)
+    step = lambda c, j0, count: advance_jit(params, env, c, controller, inputs, j0, count, jnp.int32(n_ctrl), length,
+                                         sub, sim_dt, ctrl_dt, t0, unroll=unroll)
+    carry, records = drive(carry0, step, n_ctrl, length, True)
+    host = lambda tree: jax.tree.map(np.asarray, tree)
+    traj = assemble(host(carry0), carry, records, n_ctrl, t0, ctrl_dt, xp=np)
+    return jax.tree.map(lambda a: jnp.asarray(a[0]), traj)
 
 
 def to_dtype(tree, dtype):
