@@ -109,16 +109,17 @@ def lag_circulation(wa: WingAero, U, q_geo, z, rho, mu, chord):
     return 0.5 * v * chord * cl
 
 
-def section_loads(wa: WingAero, model: str, U, w, alpha_dot, w_ind, z, rho, mu, chord, width):
+def section_loads(wa: WingAero, model: str, U, w, alpha_dot, w_ind, z, rho, mu, chord, width, image=1.0):
     """Circulatory and suction loads of strips and the rates of their Wagner states.
 
     Returns (F_n, F_c, M_p, z_dot): force along the strip normal and along the chord (towards
     the leading edge), nose-up moment about mid-chord (N, N m), and dz/dt (m/s^2). The Wagner
-    states ``z`` are (S, 2), or a pair of arrays shaped like U (then so is z_dot).
+    states ``z`` are (S, 2), or a pair of arrays shaped like U (then so is z_dot). ``image``: a
+    factor on the three-quarter-chord upwash (a free surface's image, ``physics.free_surface``).
     """
     b = 0.5 * chord
     v1 = b * alpha_dot
-    q = -w + 0.5 * v1 + w_ind
+    q = image * (-w + 0.5 * v1 + w_ind)
     a, bj = wa.wagner_a, wa.wagner_b
     v_rel = jnp.sqrt(U * U + q * q + EPS_SPEED**2)
     rate = 2.0 * v_rel / chord

@@ -113,6 +113,21 @@ class WingAero:
     paper_thrust_coefficient: jax.Array  # -, time-averaged C_fx of wing model "paper-averaged"
 
 
+FREE_SURFACE_MODELS = ("none", "phi0", "rigid")  # [free_surface] model (physics/free_surface.py)
+
+
+@pytree
+class FreeSurface:
+    """The factors of the free surface's image on a strip's circulation and added mass against its
+    depth/chord (physics/free_surface.py), tabulated (vehicles/surface_images.csv)."""
+
+    depth_chord: jax.Array  # (n,) -, the table's nodes
+    circulation: jax.Array  # (n,) -, circulation over its deep value
+    added_mass: jax.Array  # (n,) -, heave added mass over its deep value
+    added_mass_slope: jax.Array  # (n,) -, d(added_mass)/d(depth_chord) at the nodes
+    model: str = _static("none")  # "none" (deep-water strips), "phi0" or "rigid": the surface's limit
+
+
 @pytree
 class Flooding:
     """How the flooded parts of the wings take in and lose their water (physics/trapped_water.py)."""
@@ -232,6 +247,7 @@ class VehicleParams:
     seabed: SeabedContact
     moving_masses: MovingMasses
     flooding: Flooding
+    free_surface: FreeSurface
     name: str = _static("vehicle")
     cell_model: str = _static("box-exact")  # wetted fraction of a box cell: "box-exact" or "linear" ramp
     water_entry: bool = _static(True)  # compute the entry momentum term (False when entry_momentum = 0)

@@ -93,9 +93,9 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     # ---- added mass: of the hull and the strips, its Kirchhoff terms at body level for what moves with
     # the body (the hull; with ideal servos the strips too), per strip where the wings turn
     M_hull = am.hull_added_mass(k, env, im.ellipsoid_fraction)
-    m_n, i_p = am.strip_added_masses(k, env, im.strip_fraction)
+    m_n, i_p = am.strip_added_masses(k, env, im.strip_mass_share)
     g6, gh = am.strip_rows(g) if dynamic else (held.strip_rows, None)
-    body, coupling, hinge = am.strip_mass_blocks(k, env, m_n, im.strip_fraction, g6, gh, held.strip_mass)
+    body, coupling, hinge = am.strip_mass_blocks(k, env, m_n, im.strip_mass_share, g6, gh, held.strip_mass)
     M_rigid = M_hull if dynamic else [[M_hull[i][j] + body[(i, j) if i >= j else (j, i)] for j in range(6)]
                                       for i in range(6)]
     tau = [a - b for a, b in zip(tau, am.added_mass_coriolis(M_rigid, nu_r, wr, cur), strict=True)]
@@ -113,7 +113,7 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     tau = [tau[i] + tw_tau[i] for i in range(6)]
 
     # ---- wing strips: the section model's loads (and the strips' own Kirchhoff terms with dynamic servos)
-    flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th)
+    flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th, im.strip_circulation)
     f_n, f_c, m_p, z_dot = section_loads_of(p, env, k, g, flow, im.strip_fraction, wag, m_n)
     if dynamic:
         F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, wr, cur)

@@ -15,6 +15,7 @@ from .. import environment as envm
 from ..core.rows import contract, dot_rows, lead_sum, project
 from ..core.types import Environment, VehicleParams, pytree
 from .constants import full_volume  # noqa: F401  (one of the vehicle's constants)
+from .free_surface import strip_factors
 from .geometry import shared_by_batch
 from . import wetted_share as ws
 
@@ -23,6 +24,9 @@ from . import wetted_share as ws
 class Immersion:
     strip_fraction: object  # (S, B) wetted share of each wing strip
     strip_density: object  # (S, B) 1/m, d(strip_fraction)/d(surface height)
+    strip_circulation: object  # (S, B) the surface's factor on each strip's circulatory upwash (``free_surface``)
+    strip_mass_share: object  # (S, B) the wetted share that scales its added mass, images included
+    strip_mass_density: object  # (S, B) 1/m, d(strip_mass_share)/d(surface height)
     ellipsoid_fraction: object  # (E, B)
     ellipsoid_centroid: object  # (3, E, B) m, centroid of each ellipsoid's wet part (body axes)
     ellipsoid_density: object  # (E, B) 1/m
@@ -71,8 +75,10 @@ def immersion(p: VehicleParams, env: Environment, k, g, pos, R, t) -> Immersion:
     r, ch, n = g.center, g.chord_dir, g.normal
     mm = shared_by_batch(g, pos[2])
     z_s = pos[2] + project(r, ezr, mm)
-    f_s, d_s = box_fraction(p, z_s, surface_over(env, pos, R, r, z_s, t), k.chord * jnp.abs(project(ch, ezr, mm)),
-                            k.span * jnp.abs(project(k.span_ax, ezr, mm)), k.thick * jnp.abs(project(n, ezr, mm)))
+    eta_s, n_up = surface_over(env, pos, R, r, z_s, t), jnp.abs(project(n, ezr, mm))
+    f_s, d_s = box_fraction(p, z_s, eta_s, k.chord * jnp.abs(project(ch, ezr, mm)),
+                            k.span * jnp.abs(project(k.span_ax, ezr, mm)), k.thick * n_up)
+    circulation, mass_share, mass_density = strip_factors(p.free_surface, k.chord, eta_s - z_s, n_up, f_s, d_s)
     f_e, c_e, d_e = ellipsoid_caps(env, k.ell_c, k.ell_semi, pos, R, t)
     v_strip, v_ell = f_s * k.strip_vol, f_e * k.ell_vol
     vol = lead_sum(v_strip) + lead_sum(v_ell)
@@ -85,4 +91,4 @@ def immersion(p: VehicleParams, env: Environment, k, g, pos, R, t) -> Immersion:
         v_cell = f_c * k.cell_vol
         vol = vol + lead_sum(v_cell)
         arm = [arm[i] + lead_sum(v_cell * k.cell_c[i]) for i in range(3)]
-    return Immersion(f_s, d_s, f_e, c_e, d_e, vol, tuple(arm), vol / k.full_volume)
+    return Immersion(f_s, d_s, circulation, mass_share, mass_density, f_e, c_e, d_e, vol, tuple(arm), vol / k.full_volume)

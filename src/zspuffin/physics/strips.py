@@ -40,9 +40,10 @@ class StripFlow:
     chord_speed: object  # (S, B) u_fluid . chord
     pitch_rate: object  # (S, B) omega_strip . pitch axis
     strip_rate: object  # (S, B) the strip's wing rate (None with ideal servos)
+    image: object  # (S, B) the free surface's factor on the circulatory upwash (``free_surface``; 1 deep)
 
 
-def strip_flow(env, k, g, f_s, pos, R, v, om, cur, wnd, t, strip_rate=None) -> StripFlow:
+def strip_flow(env, k, g, f_s, pos, R, v, om, cur, wnd, t, strip_rate=None, image=1.0) -> StripFlow:
     r, n, ch = g.center, g.normal, g.chord_dir
     v_f = tuple(wnd[i] + f_s * (cur[i] - wnd[i]) for i in range(3))
     if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
@@ -57,7 +58,7 @@ def strip_flow(env, k, g, f_s, pos, R, v, om, cur, wnd, t, strip_rate=None) -> S
     u_w = tuple(u_body[i] - cur[i] for i in range(3))
     om_s = om if strip_rate is None else tuple(om[i] + strip_rate * k.axis[i] for i in range(3))
     adot = project(k.pitch, om, shared_by_batch(g, om[0])) if strip_rate is None else dot_rows(om_s, k.pitch)
-    return StripFlow(u_rel, u_w, om_s, dot_rows(u_rel, n), dot_rows(u_rel, ch), adot, strip_rate)
+    return StripFlow(u_rel, u_w, om_s, dot_rows(u_rel, n), dot_rows(u_rel, ch), adot, strip_rate, image)
 
 
 def _flat_plate(p, k, rho, flow):
@@ -78,7 +79,7 @@ def circulatory_sections(p, env, k, flow, f_s, wagner):
     wn, uc, adot = flow.normal_speed, flow.chord_speed, flow.pitch_rate
     gam = lag_circulation(p.wing_aero, uc, 0.25 * k.chord * adot - wn, z, rho, mu, k.chord)
     f_n, f_c, m_p, zd = section_loads(p.wing_aero, p.wing_model, uc, wn, adot, k.induced @ gam, z, rho, mu, k.chord,
-                                      k.span)
+                                      k.span, flow.image)
     return f_n, f_c, m_p, jnp.stack(zd)
 
 

@@ -2,9 +2,12 @@
 
     tau_entry = -k_entry dM_A/dt nu_r,   d(fraction)/dt = d(fraction)/d(eta) (eta' - z')
 
-with z' the vertical speed of the element's centre (body motion incl. rotation) and eta' the
-local surface rise; leaving elements count zero. The change of an element's vertical extent as
-it rotates is left out. ``entry_momentum`` (k_entry) is the vehicle's named share.
+with z' the vertical speed of the element's centre (body motion incl. rotation and, with dynamic
+servos, a strip's motion about its hinge: a flapping wing's strips re-enter by their own stroke)
+and eta' the local surface rise; leaving elements count zero. A strip's share is that of its
+added mass, the free surface's image included (``free_surface``: its added mass also grows as
+it goes deeper). The change of an element's vertical extent as it rotates (its trailing edge's
+motion relative to its mid-chord) is left out. ``entry_momentum`` (k_entry) is the vehicle's named share.
 """
 
 from __future__ import annotations
@@ -17,26 +20,29 @@ from .added_mass import entry_scale, water_scale
 from .geometry import shared_by_batch
 
 
-def entering_rates(env, k, g, im, pos, R, v, om, t):
-    """Rates (1/s) at which strips (S, B) and ellipsoids (E, B) enter the water."""
+def entering_rates(env, k, g, im, pos, R, v, om, t, strip_rate=None):
+    """Rates (1/s) at which strips (S, B; their added mass' share, images included) and ellipsoids
+    (E, B) enter the water; with the strips' wing rates, their mid-chords' motion about the hinges too."""
     ezr = R[2]
     v_up, spin_up = dot_rows(v, ezr), cross_rows(ezr, om)
     r = g.center
     zd_s = v_up + project(r, spin_up, shared_by_batch(g, v_up))
+    if strip_rate is not None:
+        zd_s = zd_s + strip_rate * dot_rows(g.arm, ezr)
     zd_e = v_up + dot_rows(k.ell_c, tuple(c[None] for c in spin_up))
     if env.waves.amplitude.shape[0] > 0:  # static
         zd_s = zd_s - envm.surface_elevation_rate(env, pos[0] + dot_rows(r, R[0]), pos[1] + dot_rows(r, R[1]), t)
         ec = tuple(tuple(c[None] for c in row) for row in R)
         zd_e = zd_e - envm.surface_elevation_rate(env, pos[0] + dot_rows(k.ell_c, ec[0]),
                                                   pos[1] + dot_rows(k.ell_c, ec[1]), t)
-    return jnp.maximum(-im.strip_density * zd_s, 0.0), jnp.maximum(-im.ellipsoid_density * zd_e, 0.0)
+    return jnp.maximum(-im.strip_mass_density * zd_s, 0.0), jnp.maximum(-im.ellipsoid_density * zd_e, 0.0)
 
 
 def water_entry(p, env, k, g, im, pos, R, v, om, nu_r, t, g6, gh=None, strip_rate=None):
     """Generalised force of water entry: body wrench (6 rows) and, with the strips' hinge entries
     ``gh`` and wing rates ``strip_rate`` (dynamic servos), hinge moments (3 rows; else None)."""
     scale = entry_scale(env)  # the strips' added mass gained per share wetted (the hull's: water_scale)
-    r_s, r_e = entering_rates(env, k, g, im, pos, R, v, om, t)
+    r_s, r_e = entering_rates(env, k, g, im, pos, R, v, om, t, strip_rate)
     mm = shared_by_batch(g, v[0])
     gnu = project(g6, nu_r, mm)
     enu = project(k.pitch, nu_r[3:], mm)

@@ -12,6 +12,7 @@ frame (origin at the CG computed from the mass breakdown).
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 import warnings
@@ -41,7 +42,9 @@ from ..core.types import (
     BodyAero,
     Ellipsoids,
     HullCells,
+    FREE_SURFACE_MODELS,
     Flooding,
+    FreeSurface,
     MovingMasses,
     HydroDamping,
     Rotors,
@@ -115,6 +118,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     wings, hinges = wing_strips(top.sub("wings"), cg, wing_3d, cd_normal, cf)
     moving = _moving_masses(riding, hinges, top)
     flooding = _flooding(top.sub("flooding") if "flooding" in raw else None)
+    free_surface = _free_surface(top.sub("free_surface") if "free_surface" in raw else None)
     rotors = _rotors(top.sub("rotors"), cg, hinges) if "rotors" in raw else _rotors(None, cg, hinges)
     battery = _battery(top.sub("battery")) if "battery" in raw else dict(voltage=0.0, resistance=0.0)
     servos, servo_model = _servos(top.sub("servos")) if "servos" in raw else _servos(None)
@@ -200,6 +204,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         moving_masses=MovingMasses(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in moving.items()}),
         name=name,
         cell_model=cell_model,
+        free_surface=free_surface,
         water_entry=bool(entry_momentum > 0),
         wing_model=wing_model,
         servo_model=servo_model,
@@ -262,6 +267,30 @@ def _flooding(sec: _Section | None) -> dict:
            "drain_time": float(sec.param("drain_time", "s", minimum=0.0, exclusive_min=True))}
     sec.done()
     return out
+
+
+def _free_surface(sec: _Section | None) -> FreeSurface:
+    """[free_surface]: the surface's limit for strips near it, its table (absent: "none")."""
+    model = "none"
+    if sec is not None:
+        model = sec.string("model", FREE_SURFACE_MODELS)
+        sec.done()
+    x, table = surface_image_table()
+    c, m = (np.ones_like(x), np.ones_like(x)) if model == "none" else table[model]
+    f = lambda a: jnp.asarray(a, jnp.float64)
+    return FreeSurface(f(x), f(c), f(m), f(np.gradient(m, x)), model=model)
+
+
+@functools.cache
+def surface_image_table():
+    """vehicles/surface_images.csv (tools/generate_surface_images.py): the depth/chord nodes and, per
+    limit, (circulation, added mass) over their deep values."""
+    path = resources.files("zspuffin") / "vehicles" / "surface_images.csv"
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    head = lines[0].split(",")
+    data = np.loadtxt(lines[1:], delimiter=",")
+    col = lambda name: data[:, head.index(name)]
+    return col("depth_chord"), {s: (col(f"circulation_{s}"), col(f"added_mass_{s}")) for s in ("phi0", "rigid")}
 
 
 def _moving_masses(riding, hinges, top: _Section) -> dict:
