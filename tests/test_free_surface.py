@@ -19,7 +19,11 @@ from zspuffin.physics.constants import vehicle_constants
 from zspuffin.physics.free_surface import image_factors
 from zspuffin.physics.vehicle import added_mass_of, geometry_of, immersion_of
 from zspuffin.vehicle.loader import VehicleFileError, load_vehicle, surface_image_table
-from zspuffin.vehicle.surface_images import added_mass_per_chord2, added_mass_ratio, circulation_ratio
+from zspuffin.vehicle.surface_images import (
+    added_mass_per_chord2,
+    added_mass_ratio,
+    circulation_ratio,
+)
 
 SOLUTIONS = {"circulation": circulation_ratio, "added_mass": added_mass_ratio}
 

@@ -14,10 +14,10 @@ import jax.numpy as jnp
 from .. import environment as envm
 from ..core.rows import contract, dot_rows, lead_sum, project
 from ..core.types import Environment, VehicleParams, pytree
+from . import wetted_share as ws
 from .constants import full_volume  # noqa: F401  (one of the vehicle's constants)
 from .free_surface import strip_factors
 from .geometry import shared_by_batch
-from . import wetted_share as ws
 
 
 @pytree
