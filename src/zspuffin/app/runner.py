@@ -157,7 +157,7 @@ def _init(controller, inputs, state):
     return controller.init(inputs, state)
 
 
-def _chunks(n_ctrl: int, ctrl_dt: float, target_s: float = 2.0) -> list[int]:
+def _chunks(n_ctrl: int, ctrl_dt: float, target_s: float = 5.0) -> list[int]:
     """Control steps of each rollout call: about ``target_s`` at a time, the rest last (one
     compilation serves them all: the engine's loop takes any duration)."""
     per = max(1, round(target_s / ctrl_dt))

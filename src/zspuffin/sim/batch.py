@@ -28,6 +28,7 @@ from .engine import (
     start,
     start_jit,
     steps_for,
+    to_device,
     tracing,
 )
 
@@ -187,9 +188,9 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
     else:
         carry0 = start_jit(env, states, controller, inputs, t0, batched_inputs=batched_inputs, ctrl_state0=ctrl_state0)
         length = segment_length(carry0, record)
-        step = lambda c, j0, count: advance_split_jit(params, env, c, controller, inputs, j0, count, jnp.int32(n_ctrl),
+        step = lambda c, j0, count: advance_split_jit(params, env, c, controller, inputs, j0, count, np.int32(n_ctrl),
                                                        length, t0=t0, **statics)
         carry, records = drive(carry0, step, n_ctrl, length, record)
         host = lambda tree: jax.tree.map(np.asarray, tree)
-        traj = jax.tree.map(jnp.asarray, assemble(host(carry0), carry, records, n_ctrl, t0, ctrl_dt, xp=np))
+        traj = to_device(assemble(host(carry0), carry, records, n_ctrl, t0, ctrl_dt, xp=np))
     return jax.tree.map(lambda a: a[:batch], traj) if padded > batch else traj

@@ -332,7 +332,7 @@ def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n
 
 
 # --------------------------------------------------------------------------- runs in segments
-SEGMENT_STEPS = 200  # control steps per call of a recording run's compiled loop (any duration: one compilation)
+SEGMENT_STEPS = 1000  # control steps per call of a recording run's compiled loop (any duration: one compilation)
 SEGMENT_BYTES = 64 * 2**20  # at most this much recorded per call: a large batch records shorter segments
 
 
@@ -358,7 +358,7 @@ def drive(carry0, step, n_ctrl: int, length: int | None, record: bool):
     """Run ``step(carry, j0, count)`` (a compiled ``advance``) over the n_ctrl + 1 steps, at most
     ``length`` per call (all in one without record); the final carry and the records joined on
     the host (numpy, batch in front), or None."""
-    i32 = lambda v: jnp.asarray(v, jnp.int32)
+    i32 = np.int32  # (numpy scalars: no dispatch of their own)
     if not record:
         carry, _ = step(carry0, i32(0), i32(n_ctrl + 1))
         return carry, None
@@ -368,6 +368,15 @@ def drive(carry0, step, n_ctrl: int, length: int | None, record: bool):
         carry, rec = step(carry, i32(j0), i32(count))
         pieces.append(jax.tree.map(lambda a, n=count: np.asarray(a)[:, :n], rec))
     return carry, jax.tree.map(lambda *xs: np.concatenate(xs, 1), *pieces)
+
+
+def to_device(tree):
+    """The tree with its numpy leaves on the default device, in one transfer (JAX arrays stay where they are)."""
+    leaves, treedef = jax.tree.flatten(tree)
+    host = [i for i, a in enumerate(leaves) if isinstance(a, (np.ndarray, np.generic))]
+    for i, a in zip(host, jax.device_put([leaves[i] for i in host]), strict=True):
+        leaves[i] = a
+    return jax.tree.unflatten(treedef, leaves)
 
 
 start_jit = jax.jit(start, static_argnames=("controller", "batched_inputs"))
@@ -395,9 +404,10 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
     if ctrl_state0 is not None:
         check_ctrl_state(controller, ctrl_state0, controller.init(inputs, state0))
     dtype = state0.position_e.dtype
-    one = lambda tree: jax.tree.map(lambda a: jnp.asarray(a)[None], tree)
+    traced = tracing(params, env, state0, inputs, t0, ctrl_state0)
+    one = lambda tree: jax.tree.map(lambda a: (jnp if traced else np).asarray(a)[None], tree)
     cs0 = None if ctrl_state0 is None else one(ctrl_state0)
-    if tracing(params, env, state0, inputs, t0, ctrl_state0):
+    if traced:
         t0 = jnp.asarray(t0, dtype)
         traj = run(params, env, one(state0), controller, inputs, n_ctrl, sub, sim_dt, ctrl_dt, t0, unroll=unroll,
                    ctrl_state0=cs0)
@@ -405,12 +415,12 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
     t0 = np.asarray(t0, dtype)
     carry0 = start_jit(env, one(state0), controller, inputs, t0, ctrl_state0=cs0)
     length = segment_length(carry0, True)
-    step = lambda c, j0, count: advance_jit(params, env, c, controller, inputs, j0, count, jnp.int32(n_ctrl), length,
+    step = lambda c, j0, count: advance_jit(params, env, c, controller, inputs, j0, count, np.int32(n_ctrl), length,
                                          sub, sim_dt, ctrl_dt, t0, unroll=unroll)
     carry, records = drive(carry0, step, n_ctrl, length, True)
     host = lambda tree: jax.tree.map(np.asarray, tree)
-    traj = assemble(host(carry0), carry, records, n_ctrl, t0, ctrl_dt, xp=np)
-    return jax.tree.map(lambda a: jnp.asarray(a[0]), traj)
+    traj = assemble(host(carry0), host(carry), records, n_ctrl, t0, ctrl_dt, xp=np)
+    return to_device(jax.tree.map(lambda a: a[0], traj))
 
 
 def to_dtype(tree, dtype):
