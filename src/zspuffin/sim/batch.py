@@ -21,12 +21,8 @@ from ..physics.derivative import HELD_SERVO_MODELS
 from .engine import (
     Trajectory,
     advance,
-    assemble,
     check_controller_rate,
-    drive,
-    segment_length,
-    start,
-    start_jit,
+    simulate,
     steps_for,
     to_device,
     tracing,
@@ -179,18 +175,11 @@ def rollout_batch(params: VehicleParams, env: Environment, states: State, contro
         ctrl_state0 = None if ctrl_state0 is None else jax.tree.map(pad, ctrl_state0)
     t0 = (jnp if traced else np).asarray(t0, dtype)
     statics = {"sub": sub, "sim_dt": sim_dt, "ctrl_dt": ctrl_dt, "batched_inputs": batched_inputs, "record": record,
-                   "unroll": unroll, "devices": devices, "chunk": chunk, "method": method, "batched_params": batched_params}
-    if traced:
-        carry0 = start(env, states, controller, inputs, t0, batched_inputs, ctrl_state0)
-        carry, records = _advance_split(params, env, carry0, controller, inputs, 0, n_ctrl + 1, n_ctrl,
-                                        n_ctrl + 1 if record else None, t0=t0, **statics)
-        traj = assemble(carry0, carry, records, n_ctrl, t0, ctrl_dt)
-    else:
-        carry0 = start_jit(env, states, controller, inputs, t0, batched_inputs=batched_inputs, ctrl_state0=ctrl_state0)
-        length = segment_length(carry0, record)
-        step = lambda c, j0, count: advance_split_jit(params, env, c, controller, inputs, j0, count, np.int32(n_ctrl),
-                                                       length, t0=t0, **statics)
-        carry, records = drive(carry0, step, n_ctrl, length, record)
-        host = lambda tree: jax.tree.map(np.asarray, tree)
-        traj = to_device(assemble(host(carry0), carry, records, n_ctrl, t0, ctrl_dt, xp=np))
+               "unroll": unroll, "devices": devices, "chunk": chunk, "method": method, "batched_params": batched_params}
+    split = _advance_split if traced else advance_split_jit
+    steps = lambda c, j0, count, n, length: split(params, env, c, controller, inputs, j0, count, n, length, t0=t0,
+                                                  **statics)
+    traj = simulate(steps, env, states, controller, inputs, n_ctrl, t0, ctrl_dt, batched_inputs, record, ctrl_state0,
+                    compiled=not traced)
+    traj = traj if traced else to_device(traj)
     return jax.tree.map(lambda a: a[:batch], traj) if padded > batch else traj

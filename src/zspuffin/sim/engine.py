@@ -325,10 +325,29 @@ def run(p: VehicleParams, env: Environment, states: State, controller, inputs, n
     ``rollout_batch`` called outside it run the same loop in segments). Returns a Trajectory with
     the batch in front; with ``record=False`` its time, state, controls and controller states are None.
     """
-    carry0 = start(env, states, controller, inputs, t0, batched_inputs, ctrl_state0)
-    carry, records = advance(p, env, carry0, controller, inputs, 0, n_ctrl + 1, n_ctrl, n_ctrl + 1, sub, sim_dt,
-                             ctrl_dt, t0, batched_inputs, record, unroll)
-    return assemble(carry0, carry, records, n_ctrl, t0, ctrl_dt)
+    steps = lambda c, j0, count, n, length: advance(p, env, c, controller, inputs, j0, count, n, length, sub, sim_dt,
+                                                    ctrl_dt, t0, batched_inputs, record, unroll)
+    return simulate(steps, env, states, controller, inputs, n_ctrl, t0, ctrl_dt, batched_inputs, record, ctrl_state0)
+
+
+def simulate(steps, env: Environment, states: State, controller, inputs, n_ctrl: int, t0, ctrl_dt: float,
+             batched_inputs: bool = False, record: bool = True, ctrl_state0=None, compiled: bool = False,
+             host_carry: bool = False) -> Trajectory:
+    """``start``, the control steps and ``assemble`` of a run of n_ctrl control steps, with
+    ``steps(carry, j0, count, n_ctrl, length)`` an ``advance`` (or its split over devices).
+    Inside jit (``compiled`` False) one loop of the whole run; with ``compiled`` (``steps`` jitted,
+    called outside jit) in segments (``drive``), the records joined on the host: the Trajectory's
+    recorded leaves are numpy arrays, and with ``host_carry`` its final carry too."""
+    if not compiled:
+        carry0 = start(env, states, controller, inputs, t0, batched_inputs, ctrl_state0)
+        carry, records = steps(carry0, 0, n_ctrl + 1, n_ctrl, n_ctrl + 1 if record else None)
+        return assemble(carry0, carry, records, n_ctrl, t0, ctrl_dt)
+    carry0 = start_jit(env, states, controller, inputs, t0, batched_inputs=batched_inputs, ctrl_state0=ctrl_state0)
+    length = segment_length(carry0, record)
+    carry, records = drive(carry0, lambda c, j0, count: steps(c, j0, count, np.int32(n_ctrl), length), n_ctrl,
+                           length, record)
+    host = lambda tree: jax.tree.map(np.asarray, tree)
+    return assemble(host(carry0), host(carry) if host_carry else carry, records, n_ctrl, t0, ctrl_dt, xp=np)
 
 
 # --------------------------------------------------------------------------- runs in segments
@@ -413,13 +432,10 @@ def rollout(params: VehicleParams, env: Environment, state0: State, controller, 
                    ctrl_state0=cs0)
         return jax.tree.map(lambda a: a[0], traj)
     t0 = np.asarray(t0, dtype)
-    carry0 = start_jit(env, one(state0), controller, inputs, t0, ctrl_state0=cs0)
-    length = segment_length(carry0, True)
-    step = lambda c, j0, count: advance_jit(params, env, c, controller, inputs, j0, count, np.int32(n_ctrl), length,
-                                         sub, sim_dt, ctrl_dt, t0, unroll=unroll)
-    carry, records = drive(carry0, step, n_ctrl, length, True)
-    host = lambda tree: jax.tree.map(np.asarray, tree)
-    traj = assemble(host(carry0), host(carry), records, n_ctrl, t0, ctrl_dt, xp=np)
+    steps = lambda c, j0, count, n, length: advance_jit(params, env, c, controller, inputs, j0, count, n, length, sub,
+                                                        sim_dt, ctrl_dt, t0, unroll=unroll)
+    traj = simulate(steps, env, one(state0), controller, inputs, n_ctrl, t0, ctrl_dt, ctrl_state0=cs0, compiled=True,
+                    host_carry=True)
     return to_device(jax.tree.map(lambda a: a[0], traj))
 
 
