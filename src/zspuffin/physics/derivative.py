@@ -113,7 +113,7 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     tau = [tau[i] + tw_tau[i] for i in range(6)]
 
     # ---- wing strips: the section model's loads (and the strips' own Kirchhoff terms with dynamic servos)
-    flow = strip_flow(env, k, g, im.strip_fraction, pos, R, vr, wr, cur, wnd, t, th, im.strip_circulation)
+    flow = strip_flow(env, k, g, im, pos, R, vr, wr, cur, wnd, t, th)
     f_n, f_c, m_p, z_dot = section_loads_of(p, env, k, g, flow, im.strip_fraction, wag, m_n)
     if dynamic:
         F_k, M_k = am.strip_kirchhoff_loads(k, g, flow, m_n, i_p, wr, cur)

@@ -43,8 +43,10 @@ class StripFlow:
     image: object  # (S, B) the free surface's factor on the circulatory upwash (``free_surface``; 1 deep)
 
 
-def strip_flow(env, k, g, f_s, pos, R, v, om, cur, wnd, t, strip_rate=None, image=1.0) -> StripFlow:
-    r, n, ch = g.center, g.normal, g.chord_dir
+def strip_flow(env, k, g, im, pos, R, v, om, cur, wnd, t, strip_rate=None) -> StripFlow:
+    """The flow at each strip's mid-chord at the immersion ``im`` (its wetted shares blend the
+    media; its surface factors scale the circulatory upwash, ``free_surface``)."""
+    r, n, ch, f_s = g.center, g.normal, g.chord_dir, im.strip_fraction
     v_f = tuple(wnd[i] + f_s * (cur[i] - wnd[i]) for i in range(3))
     if env.waves.amplitude.shape[0] > 0:  # static: wave orbital velocity at each strip
         orb = envm.orbital_velocity(env, jnp.stack([pos[i] + dot_rows(r, R[i]) for i in range(3)], -1), t)
@@ -58,7 +60,7 @@ def strip_flow(env, k, g, f_s, pos, R, v, om, cur, wnd, t, strip_rate=None, imag
     u_w = tuple(u_body[i] - cur[i] for i in range(3))
     om_s = om if strip_rate is None else tuple(om[i] + strip_rate * k.axis[i] for i in range(3))
     adot = project(k.pitch, om, shared_by_batch(g, om[0])) if strip_rate is None else dot_rows(om_s, k.pitch)
-    return StripFlow(u_rel, u_w, om_s, dot_rows(u_rel, n), dot_rows(u_rel, ch), adot, strip_rate, image)
+    return StripFlow(u_rel, u_w, om_s, dot_rows(u_rel, n), dot_rows(u_rel, ch), adot, strip_rate, im.strip_circulation)
 
 
 def _flat_plate(p, k, rho, flow):
