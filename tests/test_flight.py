@@ -1,5 +1,7 @@
 """Hover control and the tilt-rotor allocation."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -40,18 +42,59 @@ def test_allocation_reproduces_a_feasible_wrench(moment):
     assert np.all(np.asarray(t) <= np.asarray(ALLOC.thrust_max)) and np.all(np.abs(np.asarray(g)) <= float(ALLOC.tilt_max))
 
 
-@pytest.mark.parametrize("thrust,moment", [(15.0, (0.0, 0.0, 5.0)), (15.0, (0.0, 3.0, 0.0)), (25.0, (1.0, 1.0, 1.0)),
-                                           (40.0, (0.0, 0.0, 0.0)), (0.1, (0.0, 0.0, 0.0))])
-def test_allocation_saturates_gracefully_beyond_the_limits(thrust, moment):
+def within_limits(alloc, t, g):
+    assert np.all(np.isfinite(t)) and np.all(np.isfinite(g))
+    assert np.all(t >= float(alloc.thrust_min) - 1e-9) and np.all(t <= np.asarray(alloc.thrust_max) + 1e-9)
+    assert np.all(np.abs(g) <= float(alloc.tilt_max) + 1e-9)
+
+
+@pytest.mark.parametrize("thrust,moment", [(15.0, (0.0, 0.0, 5.0)), (15.0, (0.0, 3.0, 0.0)), (25.0, (1.0, 1.0, 1.0))])
+def test_allocation_scales_down_moments_that_no_thrust_can_hold(thrust, moment):
     t, g, scale = allocate(ALLOC, jnp.asarray(thrust), jnp.asarray(moment))
     t, g, scale = np.asarray(t), np.asarray(g), float(scale)
-    assert np.all(np.isfinite(t)) and np.all(np.isfinite(g))
-    assert np.all(t >= float(ALLOC.thrust_min) - 1e-12) and np.all(t <= np.asarray(ALLOC.thrust_max) + 1e-12)
-    assert np.all(np.abs(g) <= float(ALLOC.tilt_max) + 1e-12)
-    assert scale < 1.0
-    if scale > 0:  # the thrust is kept and the moment keeps its direction, scaled down
-        np.testing.assert_allclose(rotor_wrench_by_geometry(jnp.asarray(t), jnp.asarray(g)),
-                                   [thrust, *(scale * np.asarray(moment))], atol=1e-9)
+    within_limits(ALLOC, t, g)
+    assert 0.0 < scale < 1.0
+    # the moment keeps its direction, scaled down; the thrust moved at most by the allowed shift
+    w = rotor_wrench_by_geometry(jnp.asarray(t), jnp.asarray(g))
+    np.testing.assert_allclose(w[1:], scale * np.asarray(moment), atol=1e-9)
+    assert abs(w[0] - thrust) <= float(ALLOC.collective_shift) + 1e-9
+
+
+# (thrust N, moment N m, the limit the rotors meet): a thrust beyond the range, and moments that
+# need a rotor below its least thrust, above its most, or a tilt beyond its range at this thrust
+SATURATING = [(0.1, (0.0, 0.0, 0.0), "least"), (40.0, (0.0, 0.0, 0.0), "most"), (0.6, (0.0, 0.0, 0.3), "least"),
+              (30.0, (0.0, 0.0, 0.3), "most"), (0.6, (0.1, 0.0, 0.0), "tilt"), (0.6, (0.0, 0.1, 0.0), "tilt")]
+
+
+@pytest.mark.parametrize("thrust,moment,limit", SATURATING)
+def test_allocation_keeps_the_moments_and_moves_the_thrust_the_least(thrust, moment, limit):
+    """Moments first (a mixer's desaturation): the total thrust moves to the nearest value at
+    which the moments fit, so that one rotor ends exactly on the limit it met."""
+    t, g, scale = allocate(ALLOC, jnp.asarray(thrust), jnp.asarray(moment))
+    t, g, scale = np.asarray(t), np.asarray(g), float(scale)
+    within_limits(ALLOC, t, g)
+    assert scale == 1.0
+    w = rotor_wrench_by_geometry(jnp.asarray(t), jnp.asarray(g))
+    np.testing.assert_allclose(w[1:], moment, atol=1e-9)
+    if limit == "least":
+        assert t.min() == pytest.approx(float(ALLOC.thrust_min), abs=1e-9) and w[0] > thrust
+    elif limit == "most":
+        assert t.max() == pytest.approx(float(ALLOC.thrust_max[0]), abs=1e-9) and w[0] < thrust
+    else:
+        assert np.abs(g).max() == pytest.approx(float(ALLOC.tilt_max), abs=1e-9) and w[0] > thrust
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.5])
+def test_allocation_moves_the_thrust_no_more_than_its_limit(shift):
+    """With the shift limited (0: thrust first), a moment that needs more is scaled down instead."""
+    alloc = dataclasses.replace(ALLOC, collective_shift=jnp.asarray(shift))
+    thrust, moment = 1.0, np.array([0.0, 0.0, 0.3])  # needs about 1.4 N more total thrust
+    t, g, scale = allocate(alloc, jnp.asarray(thrust), jnp.asarray(moment))
+    t, g, scale = np.asarray(t), np.asarray(g), float(scale)
+    within_limits(alloc, t, g)
+    w = rotor_wrench_by_geometry(jnp.asarray(t), jnp.asarray(g))
+    assert 0.0 < scale < 1.0 and abs(w[0] - thrust) <= shift + 1e-9
+    np.testing.assert_allclose(w[1:], scale * moment, atol=1e-9)
 
 
 def test_throttle_map_inverts_the_static_rotor_model():

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from zspuffin.control.flight import exit_inputs, load_flight_config
+from zspuffin.core.frames import R_from_quat
 from zspuffin.control.supervisor import MODES, Supervisor, mode_log, supervisor_inputs
 from zspuffin.environment import make_environment
 from zspuffin.vehicle.loader import load_vehicle
 from zspuffin.app.runner import run_scenario
-from zspuffin.scenarios import _exit_state
+from zspuffin.scenarios import _exit_state, get, shared_template
 from zspuffin.sim import rollout
 
 
@@ -189,3 +190,29 @@ def test_controllers_or_inputs_unlike_the_shared_structure_are_not_shared():
     assert r.status == 0 and not r.settings["shared_rollout"]
     r = run_scenario("flapping-test1", duration=0.3, overrides=["mass.battery.mass=1.5"], shared=shared_template)
     assert r.status == 0 and not r.settings["shared_rollout"]
+
+
+@pytest.mark.parametrize("axis,kick", [(0, 1e-2), (2, 1e-3)])
+def test_the_blueprint_back_transition_survives_a_small_rate_disturbance(axis, kick):
+    """A roll- or yaw-rate kick of 1e-3-1e-2 rad/s at take-off (the mission is symmetric: without
+    one its lateral motion is round-off) must not grow into a lateral departure in the pitch-up
+    from level flight: the rotors keep their differential thrust at the thrust floor (the
+    allocation moves the total thrust, control/flight.allocate) and a differential tilt is not
+    taken for a rotor moment at speed (it also turns the wings). Before both, such kicks grew at
+    about 10/s into metres and crashed the vehicle into the water."""
+
+    p, env = load_vehicle(), make_environment()
+    sc = get("blueprint")
+    s0 = sc.initial_state(p, env)
+    s0 = dataclasses.replace(s0, omega_b=s0.omega_b.at[axis].add(kick))
+    tr = rollout(p, env, s0, sc.controller, shared_template(p), 24.0)
+    assert int(tr.status) == 0
+    t = np.asarray(tr.time)
+    mode = np.asarray(tr.ctrl_states.mode)
+    up = (t > 12.0) & (mode == MODES.index("transition"))
+    assert up.sum() > 300  # the pitch-up was flown (several seconds)
+    y = np.asarray(tr.state.position_e)[:, 1]
+    assert np.abs(y[up]).max() < 1.5
+    end = tr.final_state
+    nose_up = np.degrees(np.arcsin(float(R_from_quat(end.quat_be)[2, 0])))
+    assert mode[-1] == MODES.index("hover") and nose_up > 75.0 and float(end.position_e[2]) > 8.0

@@ -76,6 +76,7 @@ class FlightConfig:
     max_tilt_deflection: float
     min_thrust: float
     thrust_margin: float
+    collective_shift: float  # share of the rotors' total maximum thrust (see allocate)
     level: dict  # [level] section: forward-flight loop gains (see LEVEL_FIELDS)
     water_exit: dict  # [water_exit] section (see EXIT_FIELDS)
 
@@ -86,7 +87,8 @@ HOVER_FIELDS = {  # key: (unit, shape)
     "attitude_gain": ("1/s", (3,)), "rate_gain": ("1/s", (3,)), "rate_integral": ("1/s^2", (3,)),
     "rate_integral_limit": ("rad/s^2", ()), "max_rate": ("rad/s", ()),
 }
-ALLOCATION_FIELDS = {"max_tilt_deflection": ("rad", ()), "min_thrust": ("N", ()), "thrust_margin": ("-", ())}
+ALLOCATION_FIELDS = {"max_tilt_deflection": ("rad", ()), "min_thrust": ("N", ()), "thrust_margin": ("-", ()),
+                     "collective_shift": ("-", ())}
 LEVEL_FIELDS = {
     "airspeed_gain": ("1/(m/s)", ()), "airspeed_integral": ("1/m", ()), "altitude_gain": ("rad/m", ()),
     "climb_rate_gain": ("rad/(m/s)", ()), "heading_gain": ("-", ()), "max_bank": ("rad", ()),
@@ -112,8 +114,9 @@ def flight_config_from_dict(raw: dict, file: str = "<flight controller>") -> Fli
         sec = top.sub(name)
         into = values.setdefault(name, {}) if name in ("level", "water_exit") else values
         for key, (unit, shape) in fields.items():
-            maximum = 1.0 if key in ("thrust_margin", "throttle") else None
-            v = sec.param(key, unit, shape, minimum=0.0, exclusive_min=key != "min_thrust", maximum=maximum)
+            maximum = 1.0 if key in ("thrust_margin", "throttle", "collective_shift") else None
+            v = sec.param(key, unit, shape, minimum=0.0, exclusive_min=key not in ("min_thrust", "collective_shift"),
+                          maximum=maximum)
             into[key] = np.asarray(v, float) if shape else float(v)
         sec.done()
     top.done()
@@ -132,6 +135,7 @@ class Allocation:
     thrust_min: jnp.ndarray  # N
     thrust_max: jnp.ndarray  # (2,) N
     tilt_max: jnp.ndarray  # rad
+    collective_shift: jnp.ndarray  # N, largest change of the total thrust made to keep the moments
     table_thrust: jnp.ndarray  # (n,) N, static thrust in air at the table's throttles (increasing)
     table_duty: jnp.ndarray  # (n,) -
 
@@ -171,7 +175,8 @@ def make_allocation(p: VehicleParams, cfg: FlightConfig, rho_air: float = 1.204,
     kq = np.asarray(r.cp0) * np.asarray(r.diameter) / (2 * math.pi * np.asarray(r.ct0))
     return Allocation(f(np.linalg.inv(effectiveness(p))), f(np.asarray(r.hub0_b)[:, 1]),
                       f(np.asarray(r.hinge_b)[:, [0, 2]]), f(np.asarray(r.spin) * kq), f(cfg.min_thrust),
-                      f(np.full(2, cfg.thrust_margin * thrust[-1])), f(cfg.max_tilt_deflection), f(thrust), f(duties))
+                      f(np.full(2, cfg.thrust_margin * thrust[-1])), f(cfg.max_tilt_deflection),
+                      f(cfg.collective_shift * 2 * cfg.thrust_margin * thrust[-1]), f(thrust), f(duties))
 
 
 def _inverse_at(a: Allocation, base):
@@ -190,25 +195,57 @@ def allocate(a: Allocation, thrust, moment, base_tilt=None):
     """Rotor thrusts (2,) N and tilts (2,) rad for a thrust and moments (3,) in the thrust frame.
 
     The thrust frame is the body frame turned by the common ``base_tilt`` (rad) about the tilt
-    hinges (none: the body frame); the tilts returned are base + deflection. Returns (thrusts,
-    tilts, scale): the moments are scaled by ``scale`` (1 when feasible, the largest of 1, 0.9,
-    ..., 0 that fits otherwise); if even the pure thrust does not fit, the thrusts and the
-    deflections are clipped to their limits.
+    hinges (none: the body frame); the tilts returned are base + deflection. Moments come
+    first: where the commanded thrust leaves the rotors no room for them (a rotor below its
+    least or above its most thrust, or a tilt beyond its range), the total thrust is moved, by
+    at most ``a.collective_shift`` (N), to the nearest value at which they fit, as a multirotor
+    mixer's desaturation does.
+    Where even that does not fit, the moments are scaled by the largest of 1, 0.9, ..., 0 that
+    fits (the thrust moved for that scale); if even the pure thrust does not fit, the thrusts
+    and the deflections are clipped to their limits. Returns (thrusts, tilts, scale).
     """
     dt = moment.dtype
     scales = jnp.asarray(SCALES, dt)
     inverse = a.inverse if base_tilt is None else _inverse_at(a, base_tilt)
     base = jnp.zeros((), dt) if base_tilt is None else base_tilt
-    cmd = jnp.concatenate([jnp.broadcast_to(thrust, (scales.shape[0], 1)), scales[:, None] * moment[None, :]], -1)
+    moments = scales[:, None] * moment[None, :]  # (k, 3)
+    # each rotor's thrust along (u) and across (v) the thrust axis is linear in the total thrust
+    # T: u = g T + u_m, v = c T + v_m. Its thrust range bounds T through the quadratic
+    # |(u, v)|^2 = t^2, its tilt range through lines a T <= b; the total thrust moves to the
+    # nearest T within all of them
+    lo, hi = -a.tilt_max, jnp.maximum(base, 0.0) + a.tilt_max
+    g, c = inverse[:2, 0], inverse[2:, 0]
+    u_m, v_m = moments @ inverse[:2, 1:].T, moments @ inverse[2:, 1:].T  # (k, 2)
+    qa, qb, qc = g * g + c * c, g * u_m + c * v_m, u_m * u_m + v_m * v_m
+
+    def roots(t):  # of qa T^2 + 2 qb T + qc = t^2 (nan where none)
+        disc = jnp.sqrt(jnp.where(qb * qb - qa * (qc - t * t) >= 0, qb * qb - qa * (qc - t * t), jnp.nan))
+        return (-qb - disc) / qa, (-qb + disc) / qa
+
+    _, least = roots(a.thrust_min)  # at least t_min: T above the larger root (none: always)
+    most_lo, most_hi = roots(a.thrust_max)  # at most t_max: T between the roots (none: never)
+    tan_lo = jnp.tan(jnp.clip(lo - base, -1.5, 1.5))
+    tan_hi = jnp.tan(jnp.clip(hi - base, -1.5, 1.5))
+    slope = jnp.stack(jnp.broadcast_arrays(c - tan_hi * g, tan_lo * g - c), -1)  # (k, 2, 2)
+    bound = jnp.stack([tan_hi * u_m - v_m, v_m - tan_lo * u_m], -1)
+    small = jnp.abs(slope) < 1e-9
+    ratio = bound / jnp.where(small, 1.0, slope)
+    lowest = jnp.maximum(jnp.max(jnp.where(~small & (slope < 0), ratio, -jnp.inf), (-2, -1)),
+                         jnp.max(jnp.maximum(jnp.nan_to_num(least, nan=-jnp.inf), most_lo), -1))
+    highest = jnp.minimum(jnp.min(jnp.where(~small & (slope > 0), ratio, jnp.inf), (-2, -1)), jnp.min(most_hi, -1))
+    # (nan where t_max is out of reach: those scales stay infeasible and are not chosen)
+    fits = jnp.clip(thrust, lowest, jnp.maximum(highest, lowest))
+    totals = thrust + jnp.clip(jnp.nan_to_num(fits - thrust), -a.collective_shift, a.collective_shift)  # (k,)
+    cmd = jnp.concatenate([totals[:, None], moments], -1)
     uv = cmd @ inverse.T  # (k, 4)
     u, v = uv[:, :2], uv[:, 2:]
     t = jnp.sqrt(u * u + v * v)
     tilt = jnp.arctan2(v, u)
-    # total tilt between -tilt_max and base + tilt_max: around zero base that is +-tilt_max; from a
-    # large base tilt the rotors may come all the way back (to brake a pitch-up)
-    lo, hi = -a.tilt_max, jnp.maximum(base, 0.0) + a.tilt_max
+    # total tilt between -tilt_max and base + tilt_max (lo, hi): around zero base that is +-tilt_max;
+    # from a large base tilt the rotors may come all the way back (to brake a pitch-up)
     total = base + tilt
-    ok = jnp.all((t >= a.thrust_min) & (t <= a.thrust_max) & (total >= lo) & (total <= hi), -1)
+    tol = 1e-9  # a thrust moved onto a limit sits on it up to round-off
+    ok = jnp.all((t >= a.thrust_min - tol) & (t <= a.thrust_max + tol) & (total >= lo - tol) & (total <= hi + tol), -1)
     k = jnp.where(jnp.any(ok), jnp.argmax(ok), scales.shape[0] - 1)
     # infeasible even without moments: clip the tilts and keep each rotor's thrust along the
     # thrust axis (u), then the thrust range
@@ -747,13 +784,16 @@ class TransitionController:
         yaw = jnp.zeros_like(nose_up_d) + lv.heading  # the ramps keep the level flight's heading
         R_d = R_from_quat(quat_from_euler(jnp.zeros_like(nose_up_d), -nose_up_d, yaw))
         e_R = _vee_skew(R_d.T @ R - R.T @ R_d)
-        w_d = -g.katt * e_R
+        # the loop gains blend from level flight's (the wings hold the attitude) to hover's (the rotors do)
+        katt = lift_share * lv.attitude_gain + (1.0 - lift_share) * g.katt
+        krate = lift_share * lv.rate_gain + (1.0 - lift_share) * g.krate
+        w_d = -katt * e_R
         w_d = w_d * jnp.minimum(1.0, g.max_rate / jnp.maximum(jnp.linalg.norm(w_d), 1e-9))
         J = inputs.hover.inertia
         # the hover loop's rate integrator carries on (bumpless hand-over from hover)
         m_int = jnp.where(observed, jnp.clip(cs.m_int + inputs.ramp_rate_integral * matvec(J, w_d - om) * self.dt,
                                              -inputs.ramp_moment_limit, inputs.ramp_moment_limit), 0.0)
-        moment = matvec(J, g.krate * (w_d - om) + cs.hover.rate_int) + cross(om, matvec(J, om))
+        moment = matvec(J, krate * (w_d - om) + cs.hover.rate_int) + cross(om, matvec(J, om))
         q_ratio = (lv.trim_speed / jnp.maximum(speed, 0.3 * lv.trim_speed)) ** 2
         # pitch-up: W3 from the elevator table at the commanded angle of attack, the
         # rate integral on the wings through the level allocation (trim dynamic pressure)
@@ -766,7 +806,9 @@ class TransitionController:
         max_def = jnp.where(observed, inputs.ramp_max_deflection, lv.max_deflection)
         aero = jnp.clip(lift_share * q_ratio * matvec(lv.allocation, moment) + ff, -max_def, max_def)
         q = 0.5 * 1.204 * speed * speed
-        rotor_moment = ((1.0 - lift_share) * moment).at[1].divide(1.0 + q * inputs.wing_effect / thrust)
+        # (a tilt also turns the wings: at speed their lift change outweighs the rotor's, for a common
+        # tilt (pitch) and for a differential one (roll about body x) alike)
+        rotor_moment = ((1.0 - lift_share) * moment).at[:2].divide(1.0 + q * inputs.wing_effect / thrust)
         # pitch-up: a tilted wing stalls at the high incidence: the rotors' pitch share fades faster
         rotor_moment = rotor_moment.at[1].multiply(jnp.where(observed, jnp.clip(1.0 - lift_share / 0.3, 0.0, 1.0), 1.0))
         t_rot, tilt, _ = allocate(a, thrust, rotor_moment)
