@@ -209,10 +209,13 @@ class BodyAero:
 
 @pytree
 class HydroDamping:
-    """Diagonal body damping in water (Fossen's D(nu) = D_lin + D_quad |nu|)."""
+    """Diagonal body damping in water (Fossen's D(nu) = D_lin + D_quad |nu|), the linear part
+    viscous plus wave radiation, which fades with the CG's depth (physics/hull_damping.py)."""
 
-    linear: jax.Array  # (6,) N s/m (surge, sway, heave) and N m s (roll, pitch, yaw)
+    linear: jax.Array  # (6,) N s/m (surge, sway, heave) and N m s (roll, pitch, yaw), viscous
     quadratic: jax.Array  # (6,) N s^2/m^2 and N m s^2
+    radiation: jax.Array  # (6,) N s/m and N m s, wave radiation with the hull at the surface
+    radiation_depth: jax.Array  # m, CG depth over which the radiation falls by 1/e
 
 
 @pytree

@@ -87,7 +87,7 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     # ---- body-level terms: gravity and buoyancy, fuselage, hull damping, the rigid body's Coriolis
     f_fus, m_fus = fuselage_wrench(p, rho_cg, v_rel_cg, wr)
     tau = [a + b for a, b in zip(gravity_and_buoyancy(p, env, R, im), f_fus + m_fus, strict=True)]
-    tau = [a + b - c for a, b, c in zip(tau, hull_damping(p, im.hull_fraction, nu_r), rigid_body_coriolis(p, vr, wr),
+    tau = [a + b - c for a, b, c in zip(tau, hull_damping(p, im.hull_fraction, im.cg_depth, nu_r), rigid_body_coriolis(p, vr, wr),
                                         strict=True)]
 
     # ---- added mass: of the hull and the strips, its Kirchhoff terms at body level for what moves with

@@ -33,6 +33,7 @@ class Immersion:
     volume: object  # (B,) m^3 submerged
     volume_moment: tuple  # 3 rows (B,) m^4: sum of submerged volume x position (body axes)
     hull_fraction: object  # (B,) volume-weighted wetted share of the whole vehicle
+    cg_depth: object  # (B,) m, depth of the CG under the surface over it (negative above)
 
 
 def box_fraction(p: VehicleParams, z, eta, w0, w1, w2):
@@ -91,4 +92,6 @@ def immersion(p: VehicleParams, env: Environment, k, g, pos, R, t) -> Immersion:
         v_cell = f_c * k.cell_vol
         vol = vol + lead_sum(v_cell)
         arm = [arm[i] + lead_sum(v_cell * k.cell_c[i]) for i in range(3)]
-    return Immersion(f_s, d_s, circulation, mass_share, mass_density, f_e, c_e, d_e, vol, tuple(arm), vol / k.full_volume)
+    eta_cg = jnp.zeros_like(pos[2]) if env.waves.amplitude.shape[0] == 0 else envm.surface_elevation(env, pos[0], pos[1], t)
+    return Immersion(f_s, d_s, circulation, mass_share, mass_density, f_e, c_e, d_e, vol, tuple(arm), vol / k.full_volume,
+                     eta_cg - pos[2])

@@ -12,6 +12,7 @@ frame (origin at the CG computed from the mass breakdown).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import tomllib
@@ -155,9 +156,14 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     )
     aero_sec.done()
     damp_sec = top.sub("damping")
+    # wave radiation is optional (absent: none, all of the linear damping at any depth)
+    radiation = damp_sec.param("radiation", "N s/m, N m s", (6,), minimum=0.0, required=False, default=np.zeros(6))
+    radiation_depth = damp_sec.param("radiation_depth", "m", minimum=0.0, exclusive_min=True, required=False,
+                                     default=1.0)
     damping = HydroDamping(
         linear=damp_sec.param("linear", "N s/m, N m s", (6,), minimum=0.0),
         quadratic=damp_sec.param("quadratic", "N s^2/m^2, N m s^2", (6,), minimum=0.0),
+        radiation=np.asarray(radiation, float), radiation_depth=float(radiation_depth),
     )
     damp_sec.done()
     # named calibration parameters (zspuffin calibrate fits them; absent: factors 1, half throttle)
@@ -176,7 +182,8 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
     # resistance, not heave, roll or pitch damping, nor the fuselage's drag in air (cd0, cd_cross
     # serve both media)
     surge = np.array([drag_factor, 1.0, 1.0, 1.0, 1.0, 1.0])
-    damping = HydroDamping(linear=damping.linear * surge, quadratic=damping.quadratic * surge)
+    damping = dataclasses.replace(damping, linear=damping.linear * surge, quadratic=damping.quadratic * surge,
+                                  radiation=damping.radiation * surge)
     # the thrust factor scales every propeller's static thrust coefficient (its power coefficient,
     # and so the rotor speed the motor reaches, is left alone)
     rotors["ct0"] = [c * thrust_factor for c in rotors["ct0"]]
@@ -192,7 +199,7 @@ def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
         ellipsoids=Ellipsoids(**{k: f(v) for k, v in ellipsoids.items()}),
         wings=WingStrips(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in wings.items()}),
         aero=BodyAero(**{k: f(v) for k, v in vars(aero).items()}),
-        damping=HydroDamping(linear=f(damping.linear), quadratic=f(damping.quadratic)),
+        damping=HydroDamping(**{k: f(v) for k, v in vars(damping).items()}),
         entry_momentum=f(entry_momentum),
         rotors=Rotors(**{k: (jnp.asarray(v, jnp.int32) if k == "part" else f(v)) for k, v in rotors.items()}),
         battery=Battery(**{k: f(v) for k, v in battery.items()}),
