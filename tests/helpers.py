@@ -45,6 +45,7 @@ def puffin_without_losses():
         raw["aero"][k]["value"] = 0.0
     raw["damping"]["linear"]["value"] = [0.0] * 6
     raw["damping"]["quadratic"]["value"] = [0.0] * 6
+    raw["damping"]["radiation"]["value"] = [0.0] * 6
     raw["added_mass"]["flat_plate_normal_drag"]["value"] = 0.0
     raw["added_mass"]["skin_friction"]["value"] = 0.0
     raw["wing_aero"]["model"] = "potential"  # no circulation: no shed vorticity carrying energy away
