@@ -10,8 +10,8 @@ from zspuffin.physics import state_derivative
 from zspuffin.physics.fuselage import fuselage_wrench
 from zspuffin.physics.vehicle import added_mass_of, energy, entry_wrench_of, flooded_state, momentum_e, rigid_body_mass_matrix
 from zspuffin.environment import make_environment, no_waves
-from zspuffin.sim import Hold, rollout
-from zspuffin.core.types import zero_controls
+from zspuffin.sim import Hold, rollout, step
+from zspuffin.core.types import complete_state, zero_controls
 
 RHO = 998.2
 G = 9.80665
@@ -118,11 +118,18 @@ def test_rk4_converges_at_fourth_order():
     p = puffin_without_losses()
     env = make_environment()  # gravity on, fully submerged: smooth forces
     s = make_state([0, 0, -3.0], (0.2, -0.3, 0.1), velocity=(0.6, 0.1, -0.2), omega=(1.5, -2.0, 1.0))
-    T, ctrl = 0.8, 0.08
+    T = 0.8
     flat = lambda st: np.concatenate([np.ravel(x) for x in jax.tree.leaves(st)])
-    ref = flat(rollout(p, env, s, Hold(), zero_controls(), T, ctrl / 64, ctrl).final_state)
-    dts = [ctrl / 2, ctrl / 4, ctrl / 8, ctrl / 16]
-    errs = [np.linalg.norm(flat(rollout(p, env, s, Hold(), zero_controls(), T, dt, ctrl).final_state) - ref) for dt in dts]
+
+    # the engine's RK4 step (sim.step, as rollout steps) n times at dt; dt and n traced: one compilation for all
+    @jax.jit
+    def integrate(p, env, s, dt, n):
+        return jax.lax.fori_loop(0, n, lambda i, x: step(p, env, x, zero_controls(), i * dt, dt), s)
+
+    s = complete_state(p, s)
+    ref = flat(integrate(p, env, s, T / 640, 640))
+    dts = [T / 20, T / 40, T / 80, T / 160]
+    errs = [np.linalg.norm(flat(integrate(p, env, s, dt, round(T / dt))) - ref) for dt in dts]
     slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
     assert 3.7 <= slope <= 4.3, (slope, errs)
 

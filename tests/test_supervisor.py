@@ -8,7 +8,7 @@ import pytest
 
 from zspuffin.control.flight import exit_inputs, load_flight_config
 from zspuffin.core.frames import R_from_quat
-from zspuffin.control.supervisor import MODES, Supervisor, mode_log, supervisor_inputs
+from zspuffin.control.supervisor import MODES, Supervisor, mode_log, supervised, supervisor_inputs
 from zspuffin.environment import make_environment
 from zspuffin.vehicle.loader import load_vehicle
 from zspuffin.app.runner import run_scenario
@@ -33,6 +33,9 @@ def test_water_entry_from_hover_ends_in_the_water_and_the_supervisor_says_so():
 def test_supervised_cycle_floating_exit_hover_entry_floating():
     p, env = load_vehicle(), make_environment()
     inputs = supervisor_inputs(exit_inputs(p, load_flight_config()), takeoff_time=0.5, hover_time=2.0)
+    # padded to the shared structure, as zspuffin reproduce runs a plan (one compiled rollout for every
+    # supervised scenario; the same commands as the plan's own inputs, test_scenarios_run_as_one_shared_...)
+    inputs, _ = supervised(Supervisor(), inputs, shared_template(p))
     tr = rollout(p, env, _exit_state(p, env), Supervisor(), inputs, 12.0)
     assert int(tr.status) == 0
     log = mode_log(tr.time, tr.ctrl_states)
@@ -74,8 +77,8 @@ def test_plans_the_supervisor_cannot_fly_are_refused_with_the_step_named():
 def test_blueprint_mission_flies_every_mode_in_order_and_ends_hovering():
     from zspuffin.scenarios import BLUEPRINT_PLAN
 
-    r = run_scenario("blueprint")
-    assert r.status == 0
+    r = run_scenario("blueprint", shared=shared_template)  # as zspuffin reproduce runs it
+    assert r.status == 0 and r.settings["shared_rollout"]
     m = r.metrics
     changes = [e for e in m["mode_log"][1:] if e["from"] != e["to"]]
     assert [e["to"] for e in changes] == [s[0] for s in BLUEPRINT_PLAN[1:]]
