@@ -15,6 +15,9 @@ from typing import Any
 import numpy as np
 
 SOURCES = ("paper", "datasheet", "estimate", "calibrated")
+# the largest magnitude a parameter may have (the shipped files' largest is 7,895: a seabed
+# stiffness in N/m); beyond it sums, squares and products of parameters can overflow float64
+MAX_MAGNITUDE = 1e9
 
 
 class VehicleFileError(ValueError):
@@ -99,6 +102,9 @@ class _Section:
             self.fail(field, f"expected {_shape_words(shape)}, got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
             self.fail(field, "value is not finite")
+        if np.any(np.abs(arr) > MAX_MAGNITUDE):
+            self.fail(field, f"{value!r} is beyond {MAX_MAGNITUDE:g} (no parameter of a vehicle or controller file, "
+                             "in SI units, comes near it; larger values overflow what is derived from them)")
         if minimum is not None:
             bad = arr <= minimum if exclusive_min else arr < minimum
             if np.any(bad):

@@ -98,6 +98,22 @@ def read_vehicle_toml(path: str | Path | None = None) -> dict:
 
 
 def vehicle_from_dict(raw: dict, file: str = "<vehicle>") -> VehicleParams:
+    """The vehicle of a raw (parsed) vehicle file; a VehicleFileError names what is wrong, including
+    values that are valid alone but give a non-finite derived quantity (a sum, product or ratio of
+    them out of float64's range)."""
+    try:
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # (checked below, not warned)
+            p = _vehicle_from_dict(raw, file)
+    except (OverflowError, ZeroDivisionError) as e:
+        raise VehicleFileError(file, "(derived quantities)", f"the file's values cannot be combined: {e}") from None
+    for path, leaf in jax.tree_util.tree_leaves_with_path(p):
+        if jnp.issubdtype(jnp.result_type(leaf), jnp.floating) and not bool(np.all(np.isfinite(np.asarray(leaf)))):
+            raise VehicleFileError(file, f"(derived) {jax.tree_util.keystr(path).lstrip('.')}",
+                                   "not finite: the file's values are too large or too small to combine")
+    return p
+
+
+def _vehicle_from_dict(raw: dict, file: str) -> VehicleParams:
     top = _Section(file, "", raw)
     meta = top.sub("meta")
     name = meta.string("name")
