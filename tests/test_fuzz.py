@@ -13,6 +13,8 @@ one clear message and nothing else; the frame conversions hold as properties.
 * frames: quaternion -> rotation matrix -> quaternion, ZXY angles -> quaternion -> ZXY angles,
   orthonormal matrices, composition as matrix product.
 
+* a command line with one option or value no command takes: exit 2, one line, no output.
+
 Over 1,000 generated cases in all, none of them running a simulation (about 20 s).
 """
 
@@ -181,8 +183,34 @@ def test_a_broken_vehicle_file_on_the_command_line_is_one_message_exit_2_and_no_
 def _cli(argv):
     buf = io.StringIO()
     with contextlib.redirect_stderr(buf), contextlib.redirect_stdout(io.StringIO()):
-        code = cli.main(argv)
+        try:
+            code = cli.main(argv)
+        except SystemExit as e:  # (argparse's way out)
+            code = e.code
     return code, buf.getvalue()
+
+
+COMMANDS = ["run", "rotors", "trim", "calibrate", "foil", "reproduce", "export-firmware", "scenarios"]
+TOKENS = st.one_of(st.sampled_from(["--duration", "--set", "--vehicle", "--out", "--json", "--quiet", "--no-plots",
+                                    "--speed", "--medium", "--alpha", "--scenario", "--gait", "drop", "W1", "water",
+                                    "nan", "-1", "1e999", "0", "mass.battery.mass=-1", "env.nosuch=1"]),
+                   st.text(max_size=10).filter(lambda t: not t.startswith("-h") and "--help" not in t))
+# one token no command takes, or a value no option takes: the command line is certainly wrong
+WRONG = st.one_of(st.text(min_size=1, max_size=8).map(lambda t: "--zz-" + t),
+                  st.sampled_from(["--duration=abc", "--duration=", "--medium=mud", "--speed=fast", "--alpha=[]"]))
+
+
+@settings(max_examples=150, **FUZZ)
+@given(st.sampled_from(COMMANDS), st.lists(TOKENS, max_size=5), WRONG, st.integers(0, 6))
+def test_a_wrong_command_line_is_one_line_and_exit_2(tmp_path_factory, command, tokens, wrong, at):
+    out = tmp_path_factory.mktemp("argv") / "out"
+    argv = [command] + tokens[:at] + [wrong] + tokens[at:]
+    argv = [a.replace("out", str(out)) if a == "out" else a for a in argv] + ["--out", str(out)]
+    code, err = _cli(argv)
+    assert code == 2, (argv, err)
+    # one line (a generated token may hold characters that str.splitlines splits at)
+    assert err.count("\n") == 1 and err.startswith("zspuffin"), (argv, err)
+    assert "Traceback" not in err and not out.exists()
 
 
 # --------------------------------------------------------------------------- frames as properties

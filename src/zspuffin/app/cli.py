@@ -45,8 +45,16 @@ def _vehicle_options(p, set_help: str | None, vehicle_help: str = "vehicle TOML 
         p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="overrides", help=set_help)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a wrong command line as one line (the problem and where the help is) and exit 2;
+    its subcommands' parsers are of this class too."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser():
-    ap = argparse.ArgumentParser(prog="zspuffin", description="Simulator of the ZS-Puffin aerial-aquatic vehicle.")
+    ap = _Parser(prog="zspuffin", description="Simulator of the ZS-Puffin aerial-aquatic vehicle.")
     sub = ap.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scenario and write its outputs",
                          description="Run a named scenario; writes trajectory.csv, summary.json and PNG plots to --out.")
