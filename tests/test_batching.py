@@ -15,6 +15,8 @@ potential flow with ideal servos, and the shipped one):
 * a run continued from its final states and controller states (``ctrl_state0``) against one run
   of both durations, and wrong controller states against the ValueError naming them;
 * float32 runs against float64 runs (close, and float32 throughout);
+* determinism: reruns bit-identical, and a vehicle's result, bit for bit, independent of the other
+  vehicles in its batch (their order and who they are);
 * a batch split over two CPU devices against the same batch on one (tests/conftest.py gives JAX
   two CPU devices before its first computation);
 * ``zspuffin.configure()``'s XLA flags against what each ``ZSPUFFIN_XLA_TUNING`` value promises.
@@ -170,6 +172,37 @@ def test_same_inputs_give_bit_identical_outputs():
                  (_batch("full", chunk=2, record=False), _batch("full", chunk=2, record=False))):
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
             assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+
+
+@pytest.mark.parametrize("model, dtype", [("passive", jnp.float64), ("full", jnp.float64), ("full", jnp.float32)])
+def test_a_vehicle_s_result_does_not_depend_on_its_batch_neighbours(model, dtype):
+    """Bit for bit: each vehicle of the batch ends where it ends with the others in another order,
+    or with other vehicles beside it (healthy ones, in place of a non-finite one and one that leaves the world), in
+    a batch of the same shape (the compiled programs of the tests above). Batches of another
+    width or chunk are other programs: those agree to round-off (the loop of single rollouts above)."""
+    cast = (lambda x: x) if dtype == jnp.float64 else (lambda x: to_dtype(x, dtype))  # (float64: the very arrays above)
+    run = lambda states: rollout_batch(cast(MODELS[model]), cast(ENV), cast(stack(states)), Hold(), cast(U), DURATION,
+                                       t0=T0, method="soa", chunk=2, record=False)
+    states = _states(model)
+    base = run(states)
+    order = [3, 5, 0, 4, 1, 2]
+    shuffled = run([states[i] for i in order])
+    moved = lambda s, d: replace(s, position_e=s.position_e + jnp.array([0.3, -0.2, d]))
+    # 0 and 3 among new neighbours, all healthy (in place of the non-finite one and the one that leaves)
+    mixed = run([states[0], moved(states[1], 0.05), moved(states[2], 0.05), states[3], moved(states[1], 0.1),
+                 moved(states[2], 0.1)])
+    ends = lambda tr, i: [np.asarray(a)[i] for a in jax.tree.leaves((tr.final_state, tr.final_ctrl_state, tr.status,
+                                                                         tr.fail_time))]
+    for i in range(len(states)):  # a rerun (float32 too)
+        for a, b in zip(ends(base, i), ends(run(states), i), strict=True):
+            assert np.array_equal(a, b, equal_nan=True)
+    for j, i in enumerate(order):
+        for a, b in zip(ends(base, i), ends(shuffled, j), strict=True):
+            assert np.array_equal(a, b, equal_nan=True)
+    for i in (0, 3):
+        for a, b in zip(ends(base, i), ends(mixed, i), strict=True):
+            assert np.array_equal(a, b, equal_nan=True)
+    assert not np.array_equal(ends(base, 1)[0], ends(mixed, 1)[0])  # (the neighbours did change)
 
 
 def test_one_compilation_serves_every_duration_and_segments_join_to_the_one_loop():
