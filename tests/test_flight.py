@@ -148,6 +148,29 @@ def test_level_flight_holds_altitude_and_airspeed_after_a_disturbance():
     assert np.abs(euler[late, 0]).max() < np.radians(1.0) and np.abs(euler[late, 2]).max() < np.radians(1.0)
 
 
+def test_level_flight_pitch_loop_at_its_trim_has_its_margins():
+    """The level-flight controller's pitch loop (broken at W3) at its 24 m/s trim: the closed loop
+    is stable, with the margins docs/flight.md states (gain 6.1, phase 25 deg at 1.3 Hz, 2026-12-22)
+    and no less than a gain margin of 2 (6 dB) and a phase margin of 20 deg."""
+    from zspuffin.analysis import trim as trim_mod
+    from zspuffin.analysis.margins import loop_margins
+    from zspuffin.control.flight import LevelController, level_inputs
+    from zspuffin.core.types import replace
+
+    p, env = P, make_environment()
+    inp = level_inputs(p, CFG, 24.0, altitude=100.0)
+    row = trim_mod.trim_level(p, 24.0, env)
+    s, u = trim_mod._trim_state(p, 24.0, jnp.asarray(row["x"]))
+    s = replace(s, wagner=trim_mod._fixed_point(p, env, s, u, 6))
+    c = LevelController()
+    cs = c.init(inp, s)
+    np.testing.assert_allclose(c(inp, cs, 0.0, s)[1].wing_angle_rad, u.wing_angle_rad, atol=1e-12)  # at rest there
+    m = loop_margins(p, env, c, inp, s, cs, ("wing_angle_rad", 2))
+    assert m.spectral_radius < 1.0
+    assert m.gain_margin_up > 2.0 and m.phase_margin_deg > 20.0
+    assert 0.3 < m.gain_crossover_hz < 5.0
+
+
 def test_water_exit_from_floating_completes_into_stable_hover():
     from zspuffin.app.runner import run_scenario
 
