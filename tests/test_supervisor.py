@@ -219,3 +219,31 @@ def test_the_blueprint_back_transition_survives_a_small_rate_disturbance(axis, k
     end = tr.final_state
     nose_up = np.degrees(np.arcsin(float(R_from_quat(end.quat_be)[2, 0])))
     assert mode[-1] == MODES.index("hover") and nose_up > 75.0 and float(end.position_e[2]) > 8.0
+
+
+def test_a_level_leg_going_wrong_is_aborted_into_the_pitch_up_and_hover():
+    """A level leg below its abort height (here set above the leg's 10 m, so that it is below it
+    from the start) ends at once: the transition after it (the pitch-up back to hover) begins with
+    the reason logged, well before the leg's planned 6 s, and the vehicle ends hovering. Flown on
+    the shared supervisor structure (the blueprint's compiled rollout)."""
+    from zspuffin.control.flight import transition_inputs
+    from zspuffin.control.supervisor import plan_inputs
+    from zspuffin.scenarios import BLUEPRINT_ALTITUDE_M, BLUEPRINT_SPEED_MPS
+
+    p, env = load_vehicle(), make_environment()
+    cfg = load_flight_config()
+    plan = [("hover", 4.0, (0.0, 0.0, BLUEPRINT_ALTITUDE_M)), ("transition", 0.0), ("level-flight", 6.0),
+            ("transition", 0.0), ("hover", 4.0)]
+    inputs = plan_inputs(exit_inputs(p, cfg), plan, abort_height=BLUEPRINT_ALTITUDE_M + 2.0,
+                         transition=transition_inputs(p, cfg, BLUEPRINT_SPEED_MPS, BLUEPRINT_ALTITUDE_M))
+    inputs, _ = supervised(Supervisor(), inputs, shared_template(p))
+    tr = rollout(p, env, get("blueprint").initial_state(p, env), Supervisor(), inputs, 24.0)
+    assert int(tr.status) == 0
+    changes = [e for e in mode_log(tr.time, tr.ctrl_states)[1:] if e["from"] != e["to"]]
+    assert [e["to"] for e in changes] == ["transition", "level-flight", "transition", "hover"]
+    level, back = changes[1], changes[2]
+    assert back["reason"] == "aborted: below the abort height"
+    assert back["time_s"] - level["time_s"] < 0.05  # at once, not after the planned 6 s
+    R = R_from_quat(tr.final_state.quat_be)
+    assert float(R[2, 0]) > np.cos(np.radians(15.0))  # nose up: hovering again
+    assert float(np.linalg.norm(tr.final_state.velocity_b)) < 1.0 and float(tr.final_state.position_e[2]) > 3.0

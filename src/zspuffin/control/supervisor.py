@@ -57,8 +57,16 @@ MODES = ("floating", "water-exit", "hover", "transition", "level-flight", "water
          "flapping-swimming")
 FLOATING, WATER_EXIT, HOVER, TRANSITION, LEVEL, WATER_ENTRY, VECTORED, FLAPPING = range(len(MODES))
 REASONS = ("start", "planned time over", "vertical flight held", "level flight reached", "hovering again",
-           "CG below the touch-down height: rotors off", "CG under the surface")
-START, TIME_OVER, VERTICAL_HELD, LEVEL_REACHED, HOVERING_AGAIN, ROTORS_OFF, UNDER_SURFACE = range(len(REASONS))
+           "CG below the touch-down height: rotors off", "CG under the surface",
+           "aborted: below the abort height", "aborted: slower than the abort speed")
+(START, TIME_OVER, VERTICAL_HELD, LEVEL_REACHED, HOVERING_AGAIN, ROTORS_OFF, UNDER_SURFACE, ABORT_LOW,
+ ABORT_SLOW) = range(len(REASONS))
+
+
+# a level leg is aborted below this CG height (the blueprint flies at 10 m; the pitch-up back to hover
+# loses under 2 m, docs/flight.md) or below this share of its trim speed (the level trims end at 18 m/s of 24)
+ABORT_HEIGHT_M = 3.0
+ABORT_SPEED_FRACTION = 0.5
 
 
 @pytree
@@ -77,6 +85,8 @@ class SupervisorInputs:
     vertical_tolerance: jnp.ndarray  # rad, nose-up pitch within this of vertical counts as vertical flight
     vertical_rate: jnp.ndarray  # rad/s, ... with body rates below this
     vertical_hold: jnp.ndarray  # s, ... held this long
+    abort_height: jnp.ndarray  # m, level flight with the CG below this height is aborted: the pitch-up back to hover begins
+    abort_speed: jnp.ndarray  # m/s, ... and so is level flight slower than this
     transition: object = None  # TransitionInputs
     vectored: object = None  # VectoredInputs
     cpg: object = None  # CPGInputs
@@ -84,13 +94,16 @@ class SupervisorInputs:
 
 def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=None, descent_rate=0.6,
                 touch_height=0.4, vertical_tolerance=np.radians(15.0), vertical_rate=0.5,
-                vertical_hold=0.5, length: int | None = None) -> SupervisorInputs:
+                vertical_hold=0.5, length: int | None = None, abort_height=ABORT_HEIGHT_M,
+                abort_speed_fraction=ABORT_SPEED_FRACTION) -> SupervisorInputs:
     """Supervisor inputs from a plan ``[(mode name, planned time s[, (x, y, z) m or None[, climb m]]), ...]``.
 
     The position (hover steps only) is the set-point; without it (or None), the point where
     the step began; ``climb`` is added to its height. ``length`` pads the plan's arrays to that
     many rows (copies of the last step, never flown), so that plans of different lengths share
-    one compiled rollout. Raises ValueError for an unknown mode, a negative time, a mode whose
+    one compiled rollout. A level-flight step going wrong is aborted (the transition after it, the
+    pitch-up back to hover, begins at once): the CG below ``abort_height`` m, or the speed below
+    ``abort_speed_fraction`` of the level trim's. Raises ValueError for an unknown mode, a negative time, a mode whose
     controller inputs are missing, a step the vehicle cannot be in after the one before, or a
     ``length`` shorter than the plan. Build SupervisorInputs here (its fields may change).
     """
@@ -133,9 +146,11 @@ def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=N
             if after != want:
                 raise ValueError(f"plan step {i} (transition): after {names[i - 1]} it must lead to {want}")
     f = lambda v: jnp.asarray(v, jnp.float64)
+    abort_speed = 0.0 if transition is None else abort_speed_fraction * float(transition.level.trim_speed)
     arrays = SupervisorInputs(exit_in, jnp.asarray(modes, jnp.int32), f(times), f(np.stack(positions)), f(climbs),
                               jnp.asarray(len(modes), jnp.int32), f(descent_rate), f(touch_height),
-                              f(vertical_tolerance), f(vertical_rate), f(vertical_hold), transition, vectored, cpg)
+                              f(vertical_tolerance), f(vertical_rate), f(vertical_hold), f(abort_height),
+                              f(abort_speed), transition, vectored, cpg)
     return arrays if length is None else pad_plan(arrays, length)
 
 
@@ -243,7 +258,13 @@ class Supervisor:
                                   cut & (z < 0.0)], True)
         why = jnp.select(conds, [VERTICAL_HELD, jnp.where(prev_mode == HOVER, LEVEL_REACHED, HOVERING_AGAIN),
                                  UNDER_SURFACE], TIME_OVER)
-        advance = done & (t - cs.t_mode >= inputs.plan_times[k] - half) & (k < last)
+        # a level leg going wrong (too low, too slow) ends before its planned time: the pitch-up follows
+        low = z < inputs.abort_height
+        slow = jnp.linalg.norm(state.velocity_b) < inputs.abort_speed
+        time_over = t - cs.t_mode >= inputs.plan_times[k] - half
+        abort = (mode == LEVEL) & (low | slow) & ~time_over
+        why = jnp.where(abort, jnp.where(low, ABORT_LOW, ABORT_SLOW), why)
+        advance = done & (time_over | abort) & (k < last)
         k_new = jnp.where(advance, k + 1, k)
         new_mode = inputs.plan_modes[k_new]
         reason = jnp.where(advance, why, cs.reason)
