@@ -98,8 +98,8 @@ def test_a_head_wind_does_not_hold_the_pitch_over_short_of_level_flight():
     # vehicle below that for good (2 m/s did with the lifting line of separate roots; with the
     # fuselage carrying the lift, 2 m/s reaches it at 8.8 s and 3 m/s does not), so level flight
     # takes over level_wait s after the ramp anyway
-    r = run_scenario("blueprint", duration=16.0, overrides=["env.wind_e=[-4.0, 0.0, 0.0]"])
-    assert r.status == 0
+    r = run_scenario("blueprint", duration=16.0, overrides=["env.wind_e=[-4.0, 0.0, 0.0]"], shared=shared_template)
+    assert r.status == 0 and r.settings["shared_rollout"]  # (the compiled rollout of the blueprint test)
     assert r.metrics["t_level_flight_s"] == pytest.approx(4.0 + 4.0 + 2.0, abs=0.02)  # start, ramp, wait
     level = np.asarray(r.ctrl_states.mode) == MODES.index("level-flight")
     speed = np.linalg.norm(np.asarray(r.states.velocity_b)[level], axis=-1)
