@@ -39,7 +39,8 @@ def test_pitching_wing_thrusts_and_its_stroke_follows_the_servo_model(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [(["W9"], "unknown wing"), (["W1", "--speed", "-1"], "--speed"),
-                                         (["W1", "--set", "wings.nope=1"], "nope")])
+                                         (["W1", "--set", "wings.nope=1"], "nope"),
+                                         (["W1", "--frequency", "60", "--amplitude", "0.3"], "would be aliased")])
 def test_bad_input_is_one_clear_message_and_exit_2(tmp_path, capsys, args, needle):
     code, _ = run(tmp_path, *args)
     assert code == 2

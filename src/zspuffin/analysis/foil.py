@@ -47,6 +47,9 @@ def wing_alone(p: VehicleParams, wing: str) -> VehicleParams:
     return dataclasses.replace(p, wings=strips, mount="fixed")
 
 
+FOIL_CTRL_DT_S = 0.01  # s, the commanded angle's sample time (the CPG's control step)
+
+
 @dataclasses.dataclass(frozen=True)
 class Sinusoid:
     """Commands ``offset + amplitude sin(omega t)`` to one wing (index ``part``), rotors off."""
@@ -84,6 +87,10 @@ def foil(p: VehicleParams, wing: str, medium: str = "water", speed: float = 0.3,
             raise ValueError(f"--{name} {v}: must be a finite number >= 0")
     if not math.isfinite(alpha_deg):
         raise ValueError(f"--alpha {alpha_deg}: must be finite")
+    nyquist = 0.5 / FOIL_CTRL_DT_S
+    if amplitude > 0 and frequency >= nyquist:
+        raise ValueError(f"--frequency {frequency:g}: at or above the {nyquist:g} Hz that a command sampled every "
+                         f"{FOIL_CTRL_DT_S:g} s can carry (the stroke would be aliased)")
     env = make_environment() if env is None else env
     q = wing_alone(p, wing)
     part = WING_PARTS[wing]
@@ -99,7 +106,7 @@ def foil(p: VehicleParams, wing: str, medium: str = "water", speed: float = 0.3,
                        wing_angle=angle0)
     ctrl = Sinusoid(part, int(q.rotors.diameter.shape[0]))
     inputs = (jnp.asarray(off), jnp.asarray(amp), jnp.asarray(omega))
-    traj = rollout(q, env, state, ctrl, inputs, duration)
+    traj = rollout(q, env, state, ctrl, inputs, duration, ctrl_dt=FOIL_CTRL_DT_S)
     if int(traj.status) != 0:
         raise RuntimeError(f"the towed wing's run failed at t = {float(traj.fail_time):.3f} s")
 
