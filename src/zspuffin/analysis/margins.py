@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ..core.types import Controls, Environment, State, VehicleParams, complete_state
+from ..core.types import Environment, State, VehicleParams, complete_state
 from ..sim.engine import step
 
 
@@ -67,18 +67,17 @@ def linearise(p: VehicleParams, env: Environment, controller, inputs, state: Sta
     sub = round(ctrl_dt / sim_dt)
     state = complete_state(p, state)
     z0, unravel = ravel_pytree((state, ctrl_state))
-    _, u0 = controller(inputs, ctrl_state, t, state)
-    v0 = getattr(u0, field)[index]
 
-    def one_step(z, v):
+    def one_step(z, v):  # v: the applied value's change from the controller's command (0 at the point)
         s, cs = unravel(z)
         cs_new, u = controller(inputs, cs, t, s)
         y = getattr(u, field)[index]
-        applied = dataclasses.replace(u, **{field: getattr(u, field).at[index].set(v)})
+        # the loop broken: the command's value is applied, its dependence on the state is not
+        applied = dataclasses.replace(u, **{field: getattr(u, field).at[index].set(jax.lax.stop_gradient(y) + v)})
         s = jax.lax.fori_loop(0, sub, lambda i, x: step(p, env, x, applied, t + i * sim_dt, sim_dt), s)
         return ravel_pytree((s, cs_new))[0], y
 
-    (A, B), (C, D) = jax.jit(jax.jacfwd(one_step, argnums=(0, 1)))(z0, v0)
+    (A, B), (C, D) = jax.jit(jax.jacfwd(one_step, argnums=(0, 1)))(z0, jnp.zeros((), z0.dtype))
     out = tuple(np.asarray(m, float) for m in (A, B[:, None], C[None, :], np.reshape(D, (1, 1))))
     if not all(np.all(np.isfinite(m)) for m in out):
         raise ValueError("the loop's linearisation is not finite at this operating point: the vehicle or the "
@@ -89,8 +88,8 @@ def linearise(p: VehicleParams, env: Environment, controller, inputs, state: Sta
 def _active(A, C, tol=1e-12):
     """Indices of the states something depends on (the others, and the ones only they feed, dropped)."""
     keep = np.ones(A.shape[0], bool)
+    off = np.abs(A - np.eye(A.shape[0])) * (1 - np.eye(A.shape[0]))  # influence of column j on row i != j
     while True:
-        off = np.abs(A - np.eye(A.shape[0])) * (1 - np.eye(A.shape[0]))  # influence of column j on row i != j
         idx = np.flatnonzero(keep)
         if not idx.size:
             return idx

@@ -103,8 +103,8 @@ def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=N
     many rows (copies of the last step, never flown), so that plans of different lengths share
     one compiled rollout. A level-flight step going wrong is aborted (the transition after it, the
     pitch-up back to hover, begins at once): the CG below ``abort_height`` m, or the speed below
-    ``abort_speed_fraction`` of the level trim's. Raises ValueError for an unknown mode, a negative time, a mode whose
-    controller inputs are missing, a step the vehicle cannot be in after the one before, or a
+    ``abort_speed_fraction`` of the level trim's. Raises ValueError for an unknown mode, a
+    negative time, a mode whose controller inputs are missing, a step the vehicle cannot be in after the one before, or a
     ``length`` shorter than the plan. Build SupervisorInputs here (its fields may change).
     """
     if not plan:

@@ -92,6 +92,6 @@ def immersion(p: VehicleParams, env: Environment, k, g, pos, R, t) -> Immersion:
         v_cell = f_c * k.cell_vol
         vol = vol + lead_sum(v_cell)
         arm = [arm[i] + lead_sum(v_cell * k.cell_c[i]) for i in range(3)]
-    eta_cg = jnp.zeros_like(pos[2]) if env.waves.amplitude.shape[0] == 0 else envm.surface_elevation(env, pos[0], pos[1], t)
+    eta_cg = surface_over(env, pos, R, (0.0, 0.0, 0.0), pos[2], t)  # (the CG: the body origin)
     return Immersion(f_s, d_s, circulation, mass_share, mass_density, f_e, c_e, d_e, vol, tuple(arm), vol / k.full_volume,
                      eta_cg - pos[2])
