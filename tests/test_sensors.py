@@ -15,7 +15,7 @@ from zspuffin.control.sensors import (Sensed, SensorFileError, estimate_state, e
                                       load_sensors, noise_free, sensed_inputs, sensor_init, sensor_step,
                                       sensors_from_dict, specific_force, default_sensor_path)
 from zspuffin.environment import make_environment, regular_wave, surface_elevation
-from zspuffin.core.frames import R_from_quat, R_zxy, quat_from_euler
+from zspuffin.core.frames import quat_from_R, R_from_quat, R_zxy, quat_from_euler
 from zspuffin.sim import Hold, to_dtype
 from zspuffin.core.types import Controls, make_state, replace
 
@@ -58,7 +58,7 @@ def held(state):
 
 def record(params, state, est0=None):
     """(sensor states, measurements, estimator states) of N calls on a vehicle held in ``state``."""
-    return simulate(params, KEY, held(state), estimator_init(state) if est0 is None else est0)
+    return simulate(params, KEY, held(state), estimator_init(params, state) if est0 is None else est0)
 
 
 one_step = jax.jit(sensor_step)
@@ -154,7 +154,7 @@ def test_gps_is_valid_only_with_the_antenna_above_water_after_the_reacquisition_
     z = np.where((T >= 1.0 - 1e-9) & (T < 3.0 - 1e-9), 1.0, -0.5)
     states = jax.vmap(lambda x, z: make_state(position_e=jnp.stack([x, 0.0 * x, z]), velocity_b=(1.0, 0.0, 0.0)))(
         jnp.asarray(T), jnp.asarray(z))
-    _, m, _ = simulate(sp, KEY, states, estimator_init(make_state()))
+    _, m, _ = simulate(sp, KEY, states, estimator_init(sp, make_state()))
     t = T
     valid = np.asarray(m.gps_valid)
     np.testing.assert_array_equal(valid, (t >= 2.0 - 1e-9) & (t < 3.0 - 1e-9))  # 1 s after surfacing
@@ -234,12 +234,17 @@ def test_attitude_filter_converges_to_the_tilt_of_a_static_vehicle():
     ang = (0.3, -0.2, 0.5)
     state = make_state(position_e=(0.0, 0.0, -1.0), euler_zxy=ang)
     up_true = np.asarray(R_zxy(*ang)).T @ [0, 0, 1]
-    est0 = replace(estimator_init(state), quat_be=quat_from_euler(0.0, 0.0, 0.5))  # level guess, 21 deg off
-    # ideal sensors: the tilt converges exactly (the heading is not observed: no check); started at
-    # the truth the estimate stays there
+    # a level guess, 21 deg off, with an attitude variance that says so (0.4 rad)
+    guess = estimator_init(SP0, state)
+    est0 = replace(guess, quat_be=quat_from_euler(0.0, 0.0, 0.5), covariance=guess.covariance.at[6:9, 6:9].set(0.16 * jnp.eye(3)))
+    # under water (no GPS) ideal sensors: the tilt converges through the gravity rows (the heading is
+    # not observed: no check); started at the truth the estimate stays there
     _, est = run_estimator(SP0, state, est0)
-    assert tilt_angle(est.quat_be, up_true) < 1e-8
-    _, est = run_estimator(SP0, state, estimator_init(state))
+    # at a fixed attitude a horizontal accelerometer bias reads as a tilt: the filter gives the bias
+    # estimate the share of the error its prior allows (0.05 m/s^2 against 0.4 rad * g), and the tilt
+    # error decays to that split (measured 1.1e-4 rad)
+    assert tilt_angle(est.quat_be, up_true) < 3e-4
+    _, est = run_estimator(SP0, state, estimator_init(SP0, state))
     np.testing.assert_allclose(est.quat_be, state.quat_be, atol=1e-12)
     np.testing.assert_allclose(est.gyro_bias, 0.0, atol=1e-12)
     # the shipped sensors, 60 s: the filter sees f + b_a, so it settles on that direction; the
@@ -253,24 +258,69 @@ def test_attitude_filter_converges_to_the_tilt_of_a_static_vehicle():
     assert np.linalg.norm(perp(np.asarray(est.gyro_bias) - np.asarray(ss.gyro_bias))) < 2e-3
 
 
+def test_a_sustained_acceleration_does_not_tilt_the_attitude_estimate():
+    # level flight at 20 m accelerating at 2 m/s^2 forward for 20 s (to 40 m/s), shipped sensors: the
+    # accelerometer reads f = a - g, 11.5 deg off the vertical. Taken as the gravity direction it would
+    # tilt the estimate by that much. The filter knows the acceleration from the GPS velocity, so the
+    # direction of f in inertial axes is observed: the attitude error about any axis perpendicular to
+    # it stays small: 1.1 deg in the first second while the gyro bias is learnt, the noise's share after
+    # (measured 0.23 deg after 5 s). A rotation about f itself is not
+    # observed (no heading sensor): the unestimated vertical gyro bias turns the estimate about f, and
+    # sin(11.5 deg) = 0.2 of that shows as tilt (measured 2.4 deg at 20 s, from 12 deg about f)
+    a = 2.0
+    t = jnp.asarray(T[:2000])
+    states = jax.vmap(lambda tt: make_state(position_e=jnp.stack([0.5 * a * tt * tt, 0.0 * tt, 20.0 + 0.0 * tt]),
+                                            velocity_b=jnp.stack([a * tt, 0.0 * tt, 0.0 * tt])))(t)
+    f_b = jnp.asarray([a, 0.0, G])
+
+    @jax.jit
+    def run(states, key):
+        def body(carry, xs):
+            ss, est = carry
+            state, tt = xs
+            ss, m = sensor_step(SP, ss, state, f_b, ENV, tt)
+            est, _ = estimate_state(SP, est, m, ENV, 1.0 / RATE, state)
+            return (ss, est), est.quat_be
+        s0 = jax.tree.map(lambda x: x[0], states)
+        return jax.lax.scan(body, (sensor_init(SP, key), estimator_init(SP, s0)), (states, t))[1]
+
+    R_est = np.asarray(jax.vmap(R_from_quat)(run(states, KEY)))[::10]
+    axis = np.asarray(f_b) / np.linalg.norm(f_b)  # f in inertial axes (the vehicle is level)
+    # the error rotation R_true R_est^T = R_est^T (true attitude: identity), as a rotation vector
+    err = np.array([np.asarray(quat_from_R(jnp.asarray(Re.T)))[1:] * 2 for Re in R_est])
+    about_f = err @ axis
+    across = np.linalg.norm(err - about_f[:, None] * axis, axis=1)
+    tilt = np.array([math.acos(min(1.0, Re[2, 2])) for Re in R_est])
+    print("deg: across f max", np.degrees(across.max()), "after 5 s", np.degrees(across[50:].max()), "about f max", np.degrees(np.abs(about_f).max()),
+          "tilt max", np.degrees(tilt.max()))
+    assert np.degrees(across.max()) < 2.0 and np.degrees(across[50:].max()) < 0.75
+    assert np.all(tilt <= across + abs(axis[0]) * np.abs(about_f) + 1e-6)  # the geometry of the split
+    assert math.degrees(math.atan(a / G)) > 4 * np.degrees(tilt.max())  # what a gravity reference would give
+
+
 def test_estimator_takes_z_from_depth_under_water_and_x_y_z_from_the_gps_in_the_air():
     under = make_state(position_e=(3.0, -2.0, -1.5), euler_zxy=(0.1, 0.2, 0.0))
-    est0 = replace(estimator_init(under), position_e=jnp.asarray([3.0, -2.0, 0.0]))
+    est0 = replace(estimator_init(SP0, under), position_e=jnp.asarray([3.0, -2.0, 0.0]))
     _, est = run_estimator(SP0, under, est0)
-    np.testing.assert_allclose(est.position_e, [3.0, -2.0, -1.5], atol=1e-6)
+    np.testing.assert_allclose(est.position_e, [3.0, -2.0, -1.5], atol=1e-5)
     # in the air: x, y from the GPS, z from the barometer (exact without its 1 Pa steps, within half
     # a step with them); with the barometer's port wet (its reading below -1 m) z from the GPS
     air = make_state(position_e=(3.0, -2.0, 4.0))
-    est0 = replace(estimator_init(air), position_e=jnp.zeros(3))
+    # a static Kalman filter's estimate is the information-weighted mean of its prior and the fixes,
+    # so the start's error x0 - x is left as (r / P0) / (r / P0 + n) of itself after n fixes (the
+    # velocity's process noise only forgets the prior faster): 300 fixes in 60 s, r = 2.12^2 m^2
+    est0 = replace(estimator_init(SP0, air), position_e=jnp.zeros(3))
+    n, r_p0 = 60.0 * float(SP0.gps_rate), float(SP0.estimator.gps_horizontal_noise / SP0.estimator.initial_position) ** 2
+    left = r_p0 / (r_p0 + n)
     _, est = run_estimator(replace(SP0, baro_resolution=jnp.zeros(())), air, est0)
-    np.testing.assert_allclose(est.position_e, [3.0, -2.0, 4.0], atol=1e-4)  # the 0.1 rad/s GPS loop after 60 s
+    assert np.all(np.abs(np.asarray(est.position_e[:2]) - [3.0, -2.0]) <= left * np.array([3.0, 2.0]))
+    assert float(est.position_e[2]) == pytest.approx(4.0, abs=1e-4)  # the barometer, exact here
     _, est = run_estimator(SP0, air, est0)
     step = float(SP0.baro_resolution / (ENV.rho_air * ENV.gravity))
-    np.testing.assert_allclose(est.position_e[:2], [3.0, -2.0], atol=1e-4)
     assert abs(float(est.position_e[2]) - 4.0) <= 0.5 * step + 1e-9
     blocked = replace(SP0, baro_dynamic_coefficient=jnp.asarray(-1e5))  # reads far below -1 m: taken as wet
     moving = make_state(position_e=(3.0, -2.0, 4.0), velocity_b=(0.0, 0.0, 1e-3))
-    _, est = run_estimator(blocked, moving, replace(estimator_init(moving), position_e=jnp.zeros(3)))
+    _, est = run_estimator(blocked, moving, replace(estimator_init(SP0, moving), position_e=jnp.zeros(3)))
     assert float(est.position_e[2]) == pytest.approx(4.0, abs=0.05)  # the GPS (slow loop, 60 s)
 
 
@@ -317,7 +367,7 @@ def test_height_estimate_follows_a_climb_out_of_the_water():
     t = jnp.asarray(T)
     states = jax.vmap(lambda z: make_state(position_e=jnp.stack([0.0 * z, 0.0 * z, z]), velocity_b=(0.0, 0.0, 1.0)))(
         -1.0 + t)
-    ss, m, est = simulate(SP, KEY, states, estimator_init(jax.tree.map(lambda a: a[0], states)))
+    ss, m, est = simulate(SP, KEY, states, estimator_init(SP, jax.tree.map(lambda a: a[0], states)))
     z, z_est = -1.0 + T, np.asarray(est.position_e)[:, 2]
     err = z_est - z
     offset = -np.asarray(ss.baro_bias) / float(ENV.rho_air * ENV.gravity)  # the barometer's offset, m
@@ -398,7 +448,7 @@ def test_jit_vmap_and_float32():
     sp32, env32 = to_dtype(SP0, jnp.float32), to_dtype(ENV, jnp.float32)
     s32 = to_dtype(make_state(position_e=(0.5, 0.0, -1.2), euler_zxy=(0.2, 0.1, 0.0)), jnp.float32)
     ss, m = jax.jit(sensor_step)(sp32, sensor_init(sp32, KEY), s32, at_rest(s32, env32), env32, jnp.float32(0.0))
-    est, e = jax.jit(estimate_state)(sp32, estimator_init(s32), m, env32, jnp.float32(0.01), s32)
+    est, e = jax.jit(estimate_state)(sp32, estimator_init(sp32, s32), m, env32, jnp.float32(0.01), s32)
     assert all(x.dtype in (jnp.float32, jnp.bool_, jnp.int32, jnp.uint32) for x in jax.tree.leaves((ss, m, est, e)))
     s64 = to_dtype(s32, jnp.float64)
     _, m64 = one_step(SP0, sensor_init(SP0, KEY), s64, at_rest(s64), ENV, 0.0)
@@ -426,7 +476,7 @@ def test_sensor_file_values_and_errors():
             sensors_from_dict(bad, "s.toml")
         assert e.value.field == field and e.value.file == "s.toml"
     bad = copy.deepcopy(raw)
-    del bad["estimator"]["attitude_kp"]
+    del bad["estimator"]["innovation_gate"]
     with pytest.raises(SensorFileError, match="missing"):
         sensors_from_dict(bad, "s.toml")
     with pytest.raises(SensorFileError, match="cannot be read"):

@@ -120,6 +120,8 @@ def test_state_source_switch_runs_the_controller_on_the_sensed_estimate():
         run_scenario("drop", duration=0.3, overrides=["sim.sensor_seed=3"])
     with pytest.raises(ConfigError, match="expected one of true, sensed"):
         run_scenario("drop", duration=0.3, overrides=["sim.state=estimated"])
+    # the documented default spelled out (a bare true reads as a TOML boolean) is the true state
+    assert run_scenario("drop", duration=0.3, overrides=["sim.state=true"]).settings["state_source"] == "true"
 
 
 def test_a_plan_with_vectored_swimming_runs_the_pilot_profile_from_the_step_start():

@@ -55,6 +55,8 @@ SIM_KEYS = {"sim_dt": "positive", "ctrl_dt": "positive", "precision": ("float64"
 def _check(path: str, kind, value):
     bad = lambda why: ConfigError(f"--set {path}={value!r}: {why}")
     if isinstance(kind, tuple):
+        if isinstance(value, bool):  # the override's value is read as TOML: a bare true is a boolean
+            value = "true" if value else "false"
         if value not in kind:
             raise bad(f"expected one of {', '.join(kind)}")
         return value

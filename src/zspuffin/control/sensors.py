@@ -1,5 +1,6 @@
-"""Sensors (IMU, depth, GPS, airspeed, barometer), an attitude and position estimator, and the switch that
-lets a controller run on the sensed or the true state (docs/sensors.md).
+"""Sensors (IMU, depth, GPS, airspeed, barometer), an error-state Kalman filter of the attitude
+and position, and the switch that lets a controller run on the sensed or the true state
+(docs/sensors.md).
 
 Everything here is pure JAX with explicit PRNG keys (legacy ``uint32 (2,)`` keys, so that logged
 controller states stay plain arrays): :func:`sensor_step` and :func:`estimate_state` jit and vmap,
@@ -27,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..environment import surface_elevation
-from ..core.frames import R_from_quat, cross, matTvec, matvec, quat_derivative, quat_normalize
+from ..core.frames import R_from_quat, cross, matTvec, matvec, quat_derivative, quat_mul, quat_normalize
 from ..vehicle.loader import VehicleFileError, _Section, check_meta, read_toml, reraise_as
 from ..core.types import Environment, State, pytree, replace
 
@@ -48,19 +49,30 @@ def default_sensor_path() -> Path:
 # --------------------------------------------------------------------------- pytrees
 @pytree
 class EstimatorParams:
-    """Gains of :func:`estimate_state` (Mahony attitude filter, complementary position filter)."""
+    """The error-state Kalman filter of :func:`estimate_state`: what it assumes of its sensors
+    (one standard deviation each) and its gates."""
 
-    attitude_kp: jax.Array  # 1/s, proportional gain of the gravity-direction correction
-    attitude_ki: jax.Array  # 1/s^2, integral gain (gyro-bias estimate)
-    accel_gate: jax.Array  # -, the accelerometer corrects attitude only while ||f - a| - g| < gate * g
-    accel_fix_gap: jax.Array  # s, two GPS fixes at most this far apart give the acceleration a
-    position_bandwidth: jax.Array  # rad/s, natural frequency of the z loop on depth (damping ratio 1)
-    velocity_gain: jax.Array  # 1/s, pull of the velocity estimate towards the GPS velocity
+    gyro_noise_density: jax.Array  # rad/s/sqrt(Hz), attitude process noise
+    gyro_bias_walk: jax.Array  # rad/s/sqrt(s), gyro-bias process noise
+    accel_noise_density: jax.Array  # m/s^2/sqrt(Hz), velocity process noise
+    accel_bias_walk: jax.Array  # m/s^2/sqrt(s), accelerometer-bias process noise
+    gps_horizontal_noise: jax.Array  # m, GPS position x, y
+    gps_vertical_noise: jax.Array  # m, GPS position z
+    gps_velocity_noise: jax.Array  # m/s, GPS velocity per axis
+    baro_noise: jax.Array  # m, pressure altitude per sample
+    depth_noise: jax.Array  # m, height from the depth sensor per sample (the waves it does not know included)
+    gravity_noise: jax.Array  # m/s^2, per axis: the accelerometer as the gravity direction (no GPS)
+    accel_gate: jax.Array  # -, that row is used only while ||f| - g| < gate * g
+    innovation_gate: jax.Array  # -, a row whose innovation exceeds this many of its standard deviations is skipped
     dead_reckoning_tau: jax.Array  # s, horizontal velocity decays with this time constant without GPS
-    gps_bandwidth: jax.Array  # rad/s, natural frequency of the loops on the GPS position (damping ratio 1)
+    dead_reckoning_speed: jax.Array  # m/s, per axis: the spread of the horizontal velocity it decays to zero from
     depth_wet_depth: jax.Array  # m, a depth reading above this is taken as the depth port under water
-    baro_bandwidth: jax.Array  # rad/s, natural frequency of the z loop on the barometer (damping ratio 1)
     baro_wet_altitude: jax.Array  # m, a pressure altitude below -this is taken as the port under water
+    initial_position: jax.Array  # m, standard deviations of the estimate at launch (per axis)
+    initial_velocity: jax.Array  # m/s
+    initial_attitude: jax.Array  # rad
+    initial_gyro_bias: jax.Array  # rad/s
+    initial_accel_bias: jax.Array  # m/s^2
 
 
 @pytree
@@ -145,12 +157,11 @@ class EstimatorState:
 
     quat_be: jax.Array  # (4,) -, attitude estimate, body -> inertial
     gyro_bias: jax.Array  # (3,) rad/s, gyro-bias estimate
+    accel_bias: jax.Array  # (3,) m/s^2, accelerometer-bias estimate
     position_e: jax.Array  # (3,) m, CG
     velocity_e: jax.Array  # (3,) m/s, CG, inertial axes
+    covariance: jax.Array  # (15, 15), of the error state (position, velocity, attitude, gyro bias, accel bias)
     gps_time: jax.Array  # s, time of the last GPS fix used (-inf: none)
-    gps_velocity_e: jax.Array  # (3,) m/s, CG velocity of that fix
-    accel_e: jax.Array  # (3,) m/s^2, inertial CG acceleration between the last two consecutive fixes
-    accel_valid: jax.Array  # bool, accel_e is from two consecutive fixes and the GPS is still valid
 
 
 # --------------------------------------------------------------------------- the sensors
@@ -280,89 +291,153 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
 
 
 # --------------------------------------------------------------------------- the estimator
-def estimator_init(state: State) -> EstimatorState:
-    """Estimate started at a known state (aligned at launch); the gyro-bias estimate at zero."""
+N_ERROR = 15  # error state: position, velocity, attitude (inertial axes), gyro bias, accelerometer bias
+N_ROWS = 10  # measurement rows per call: GPS position (3) and velocity (3), height (1), gravity direction (3)
+N_GATED = 7  # the first rows pass the innovation gate; the gravity rows are gated by the accelerometer's magnitude
+_P, _V, _TH, _BG, _BA = (slice(3 * i, 3 * i + 3) for i in range(5))
+
+
+def _skew(v):
+    """[v]x, so that _skew(a) @ b = a x b."""
+    z = jnp.zeros_like(v[0])
+    return jnp.stack([jnp.stack([z, -v[2], v[1]]), jnp.stack([v[2], z, -v[0]]), jnp.stack([-v[1], v[0], z])])
+
+
+def estimator_init(params: SensorParams, state: State) -> EstimatorState:
+    """Estimate started at a known state (aligned at launch), the bias estimates at zero, the
+    covariance diagonal from the ``initial_*`` standard deviations of the estimator section."""
+    ep = params.estimator
     R = R_from_quat(state.quat_be)
     zero3 = jnp.zeros_like(state.omega_b)
-    return EstimatorState(state.quat_be, zero3, state.position_e, matvec(R, state.velocity_b),
-                          jnp.asarray(-jnp.inf, zero3.dtype), zero3, zero3, jnp.asarray(False))
+    sig = jnp.concatenate([jnp.broadcast_to(s, (3,)) for s in (ep.initial_position, ep.initial_velocity,
+                                                                 ep.initial_attitude, ep.initial_gyro_bias,
+                                                                 ep.initial_accel_bias)]).astype(zero3.dtype)
+    return EstimatorState(state.quat_be, zero3, zero3, state.position_e, matvec(R, state.velocity_b),
+                          jnp.diag(sig * sig), jnp.asarray(-jnp.inf, zero3.dtype))
+
+
+def _held_variance(sigma, rate, dt):
+    """Variance given to a held sample fused at every call: sigma^2 times the calls per sample
+    (a sample seen n times carries the information of one)."""
+    calls = jnp.where(dt > 0, 1.0 / jnp.where(dt > 0, rate * dt, 1.0), 1.0)
+    return sigma * sigma * jnp.maximum(calls, 1.0)
 
 
 def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements, env: Environment, dt,
                    actuators: State):
     """Advance the estimate by dt with the held measurements; returns (estimator state, State).
 
-    Attitude: Mahony's explicit complementary filter. With the measured up direction
-    a = f / |f| and the estimated one v = R^T e_z, the error e = a x v turns the estimate
-    towards the measurement: omega = gyro - b + k_p e, b' = -k_i e, q' = q (0, omega) / 2.
-    The correction is gated off while |f| differs from g by more than ``accel_gate * g``.
-    Heading is gyro-integrated only (nothing here observes it).
-
-    Position and velocity (inertial): strapdown prediction with a = R f + (0, 0, -g), corrected
-    towards the position measurements with gains 2 w, w^2 (a critically damped loop of
-    ``position_bandwidth`` w) and, at each new fix, towards the GPS velocity by the share
-    ``1 - exp(-velocity_gain / gps_rate)``. Measurements:
-    z from depth while it reads more than ``depth_wet_depth`` (its port under water; the mean
-    surface taken at 0); else from the barometer
-    while its reading is above ``-baro_wet_altitude`` (its port dry; loop bandwidth
-    ``baro_bandwidth``); else from the GPS. x, y from the GPS. Without a fix the horizontal
-    velocity decays with ``dead_reckoning_tau``.
+    An error-state (multiplicative) extended Kalman filter of 15 states (docs/sensors.md):
+    position, velocity, attitude error (inertial axes), gyro bias and accelerometer bias.
+    Prediction: strapdown integration of the bias-corrected gyro and accelerometer, covariance
+    ``P = F P F^T + Q`` with the estimator section's noise densities. Corrections, one scalar row
+    at a time (each gated at ``innovation_gate`` standard deviations of its innovation):
+    the GPS position (antenna lever arm) and velocity at each new fix; the height from the depth
+    sensor while it reads more than ``depth_wet_depth`` (the mean surface taken at 0), else from
+    the barometer while it reads above ``-baro_wet_altitude``; and, only while the GPS is not
+    valid (under water, on the water, just out of it), the accelerometer as the gravity
+    direction, while its magnitude is within ``accel_gate * g`` of g (not innovation-gated: a
+    large tilt error must still be corrected). With the GPS the tilt is
+    observed through the velocity (the specific force couples the two), so that sustained
+    accelerations (the pitch-over, a hover's tilt) do not pull the attitude as a gravity
+    reference would. Without the GPS the horizontal velocity is modelled as decaying to zero
+    with ``dead_reckoning_tau`` from a spread of ``dead_reckoning_speed`` (mean and covariance
+    alike, so that the position's uncertainty grows under water and the first fix after it
+    passes the gate).
 
     ``actuators`` supplies the rotor speeds, wing angles and rates and Wagner states of the
     returned State, taken as measured exactly (ESC and servo feedback).
     """
     ep = params.estimator
+    dtype = est.position_e.dtype
     g = env.gravity
+    zero = jnp.zeros_like(g)
+    up_g = jnp.stack([zero, zero, g])
+    eye3 = jnp.eye(3, dtype=dtype)
+
+    # prediction: the nominal state by the bias-corrected IMU, the covariance by F = I + A dt
     R = R_from_quat(est.quat_be)
-
-    # the CG acceleration from two consecutive GPS velocity fixes (lever arm removed)
-    new_fix = meas.gps_valid & (meas.gps_time != est.gps_time)
-    v_fix = meas.gps_velocity_e - matvec(R, cross(meas.gyro_b - est.gyro_bias, params.gps_antenna_b))
-    interval = meas.gps_time - est.gps_time
-    consecutive = interval <= ep.accel_fix_gap
-    a_fix = (v_fix - est.gps_velocity_e) / jnp.where(consecutive, interval, 1.0)
-    accel_e = jnp.where(new_fix & consecutive, a_fix, est.accel_e)
-    accel_valid = jnp.where(new_fix, consecutive, est.accel_valid) & meas.gps_valid
-    gps_time = jnp.where(new_fix, meas.gps_time, est.gps_time)
-    gps_velocity = jnp.where(new_fix, v_fix, est.gps_velocity_e)
-
-    # gravity reference: the specific force less the GPS acceleration (in body axes) where known
-    f = meas.accel_b - jnp.where(accel_valid, matTvec(R, accel_e), 0.0)
-    f_norm = jnp.sqrt(jnp.sum(f * f))
-    up_est = R[2]  # R^T e_z
-    trust = jnp.abs(f_norm - g) < ep.accel_gate * g
-    e = jnp.where(trust, cross(f / jnp.where(f_norm > 0, f_norm, 1.0), up_est), 0.0)
-    f = meas.accel_b
-    bias = est.gyro_bias - ep.attitude_ki * e * dt
-    omega = meas.gyro_b - bias
-    q = quat_normalize(est.quat_be + dt * quat_derivative(est.quat_be, omega + ep.attitude_kp * e))
+    f = meas.accel_b - est.accel_bias
+    omega = meas.gyro_b - est.gyro_bias
+    a_e = matvec(R, f) - up_g
+    pos = est.position_e + est.velocity_e * dt + 0.5 * a_e * dt * dt
+    vel = est.velocity_e + a_e * dt
+    q = quat_normalize(est.quat_be + dt * quat_derivative(est.quat_be, omega))
+    # without the GPS the horizontal velocity is a first-order (Ornstein-Uhlenbeck) process about zero:
+    # decay 1/tau, driven so that its spread settles at dead_reckoning_speed (the mean decays below)
+    lost = ~meas.gps_valid
+    horizontal = jnp.stack([jnp.ones_like(g), jnp.ones_like(g), zero])
+    decay = jnp.where(lost, dt / ep.dead_reckoning_tau, 0.0) * horizontal
+    F = jnp.eye(N_ERROR, dtype=dtype)
+    F = F.at[_P, _V].set(eye3 * dt)
+    F = F.at[_V, _V].add(-jnp.diag(decay))
+    F = F.at[_V, _TH].set(-_skew(matvec(R, f)) * dt)
+    F = F.at[_V, _BA].set(-R * dt)
+    F = F.at[_TH, _BG].set(-R * dt)
+    q_diag = jnp.concatenate([jnp.broadcast_to(s * s, (3,)) for s in (
+        zero, ep.accel_noise_density, ep.gyro_noise_density, ep.gyro_bias_walk, ep.accel_bias_walk)])
+    q_diag = q_diag.at[3:6].add(jnp.where(lost, 2 * ep.dead_reckoning_speed ** 2 / ep.dead_reckoning_tau, 0.0)
+                                * horizontal)
+    P = F @ est.covariance @ F.T + jnp.diag(q_diag * dt)
     R = R_from_quat(q)
 
-    a_e = matvec(R, f) + jnp.stack([jnp.zeros_like(g), jnp.zeros_like(g), -g])
-    vel = est.velocity_e + a_e * dt
-    pos = est.position_e + vel * dt
-    wet = meas.depth > ep.depth_wet_depth
-    z_depth = -meas.depth - matvec(R, params.depth_position_b)[2]
-    baro_dry = meas.baro_altitude > -ep.baro_wet_altitude
-    z_baro = meas.baro_altitude - matvec(R, params.baro_position_b)[2]
-    gps_cg = meas.gps_position_e - matvec(R, params.gps_antenna_b)
-    z_meas = jnp.where(wet, z_depth, jnp.where(baro_dry, z_baro, gps_cg[2]))
-    y = jnp.stack([gps_cg[0], gps_cg[1], z_meas])
-    mask = jnp.stack([meas.gps_valid, meas.gps_valid, wet | baro_dry | meas.gps_valid])
-    err = jnp.where(mask, y - pos, 0.0)
-    w_z = jnp.where(wet, ep.position_bandwidth, jnp.where(baro_dry, ep.baro_bandwidth, ep.gps_bandwidth))
-    wn = jnp.stack([ep.gps_bandwidth, ep.gps_bandwidth, w_z])
-    pos = pos + 2 * wn * dt * err
-    vel = vel + wn * wn * dt * err
-    # the GPS velocity corrects at its fixes only (a held fix is up to a period old): per fix the share
-    # 1 - exp(-velocity_gain / gps_rate), the same time constant as a continuous pull
-    k_fix = 1 - jnp.exp(-ep.velocity_gain / params.gps_rate)
-    vel = jnp.where(new_fix, vel + k_fix * (v_fix - vel), vel)
-    leak = jnp.stack([dt / ep.dead_reckoning_tau, dt / ep.dead_reckoning_tau, jnp.zeros_like(dt)])
-    vel = jnp.where(meas.gps_valid, vel, vel * (1 - leak))
+    # measurement rows: y (innovation), H (row), r (variance), m (present)
+    new_fix = meas.gps_valid & (meas.gps_time != est.gps_time)
+    r_ant = matvec(R, params.gps_antenna_b)
+    y_gps_p = meas.gps_position_e - (pos + r_ant)
+    y_gps_v = meas.gps_velocity_e - (vel + matvec(R, cross(omega, params.gps_antenna_b)))
+    h_gps_p = jnp.zeros((3, N_ERROR), dtype).at[:, _P].set(eye3).at[:, _TH].set(-_skew(r_ant))
+    h_gps_v = jnp.zeros((3, N_ERROR), dtype).at[:, _V].set(eye3)
+    r_gps_p = jnp.stack([ep.gps_horizontal_noise, ep.gps_horizontal_noise, ep.gps_vertical_noise]) ** 2
+    r_gps_v = jnp.broadcast_to(ep.gps_velocity_noise ** 2, (3,))
 
-    new = EstimatorState(q, bias, pos, vel, gps_time, gps_velocity, accel_e, accel_valid)
-    estimate = replace(actuators, position_e=pos, quat_be=q, velocity_b=matTvec(R, vel), omega_b=omega)
+    wet = meas.depth > ep.depth_wet_depth
+    baro_dry = meas.baro_altitude > -ep.baro_wet_altitude
+    z_depth = -meas.depth - matvec(R, params.depth_position_b)[2]
+    z_baro = meas.baro_altitude - matvec(R, params.baro_position_b)[2]
+    y_z = jnp.where(wet, z_depth, z_baro) - pos[2]
+    h_z = jnp.zeros((1, N_ERROR), dtype).at[0, 2].set(1.0)
+    r_z = jnp.where(wet, _held_variance(ep.depth_noise, params.depth_rate, dt),
+                    _held_variance(ep.baro_noise, params.baro_rate, dt))
+
+    f_norm = jnp.sqrt(jnp.sum(meas.accel_b * meas.accel_b))
+    gravity_ok = ~meas.gps_valid & (jnp.abs(f_norm - g) < ep.accel_gate * g)
+    y_grav = f - matTvec(R, up_g)
+    h_grav = jnp.zeros((3, N_ERROR), dtype).at[:, _TH].set(R.T @ _skew(up_g)).at[:, _BA].set(eye3)
+    r_grav = jnp.broadcast_to(_held_variance(ep.gravity_noise, params.accel_rate, dt), (3,))
+
+    y = jnp.concatenate([y_gps_p, y_gps_v, y_z[None], y_grav])
+    H = jnp.concatenate([h_gps_p, h_gps_v, h_z, h_grav])
+    r = jnp.concatenate([r_gps_p, r_gps_v, r_z[None], r_grav])
+    present = jnp.concatenate([jnp.broadcast_to(new_fix, (6,)), (wet | baro_dry)[None],
+                               jnp.broadcast_to(gravity_ok, (3,))]) & (dt > 0)
+
+    def fuse(i, carry):
+        dx, P = carry
+        h = H[i]
+        Ph = P @ h
+        s = h @ Ph + r[i]
+        nu = y[i] - h @ dx
+        use = present[i] & ((nu * nu <= ep.innovation_gate ** 2 * s) | (i >= N_GATED))
+        k = jnp.where(use, Ph / s, 0.0)
+        A = jnp.eye(N_ERROR, dtype=dtype) - jnp.outer(k, h)
+        return dx + k * nu, A @ P @ A.T + r[i] * jnp.outer(k, k)
+
+    dx, P = jax.lax.fori_loop(0, N_ROWS, fuse, (jnp.zeros(N_ERROR, dtype), P))
+    P = 0.5 * (P + P.T)
+
+    # injection: the error estimate moves the nominal state (the attitude by a small rotation in inertial axes)
+    pos, vel = pos + dx[_P], vel + dx[_V]
+    dq = jnp.concatenate([jnp.ones((1,), dtype), 0.5 * dx[_TH]])
+    q = quat_normalize(quat_mul(dq, q))
+    gyro_bias, accel_bias = est.gyro_bias + dx[_BG], est.accel_bias + dx[_BA]
+    vel = vel * (1 - decay)
+    gps_time = jnp.where(new_fix, meas.gps_time, est.gps_time)
+
+    R = R_from_quat(q)
+    new = EstimatorState(q, gyro_bias, accel_bias, pos, vel, P, gps_time)
+    estimate = replace(actuators, position_e=pos, quat_be=q, velocity_b=matTvec(R, vel),
+                       omega_b=meas.gyro_b - gyro_bias)
     return new, estimate
 
 
@@ -422,7 +497,7 @@ class Sensed:
     def init(self, inputs: SensedInputs, state: State) -> SensedState:
         dtype = state.position_e.dtype
         return SensedState(self.controller.init(inputs.inner, state), sensor_init(inputs.sensors, inputs.key),
-                           estimator_init(state), state, jnp.zeros(3, dtype), jnp.asarray(-jnp.inf, dtype))
+                           estimator_init(inputs.sensors, state), state, jnp.zeros(3, dtype), jnp.asarray(-jnp.inf, dtype))
 
     def __call__(self, inputs: SensedInputs, cs: SensedState, t, state: State):
         R = R_from_quat(state.quat_be)
@@ -511,16 +586,27 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
                          ("axis", "pitot_axis_b", "-", "axis"), ("position", "pitot_position_b", "m", "position")])
     sensor_fields = dict(out)
     out.clear()
-    section("estimator", [("attitude_kp", "attitude_kp", "1/s", noise), ("attitude_ki", "attitude_ki", "1/s^2", noise),
+    section("estimator", [("gyro_noise_density", "gyro_noise_density", "rad/s/sqrt(Hz)", "positive"),
+                          ("gyro_bias_random_walk", "gyro_bias_walk", "rad/s/sqrt(s)", "positive"),
+                          ("accel_noise_density", "accel_noise_density", "m/s^2/sqrt(Hz)", "positive"),
+                          ("accel_bias_random_walk", "accel_bias_walk", "m/s^2/sqrt(s)", "positive"),
+                          ("gps_horizontal_noise", "gps_horizontal_noise", "m", "positive"),
+                          ("gps_vertical_noise", "gps_vertical_noise", "m", "positive"),
+                          ("gps_velocity_noise", "gps_velocity_noise", "m/s", "positive"),
+                          ("baro_noise", "baro_noise", "m", "positive"),
+                          ("depth_noise", "depth_noise", "m", "positive"),
+                          ("gravity_noise", "gravity_noise", "m/s^2", "positive"),
                           ("accel_gate", "accel_gate", "-", "positive"),
-                          ("accel_fix_gap", "accel_fix_gap", "s", "positive"),
-                          ("position_bandwidth", "position_bandwidth", "rad/s", noise),
-                          ("velocity_gain", "velocity_gain", "1/s", noise),
+                          ("innovation_gate", "innovation_gate", "-", "positive"),
                           ("dead_reckoning_tau", "dead_reckoning_tau", "s", "positive"),
-                          ("gps_bandwidth", "gps_bandwidth", "rad/s", noise),
+                          ("dead_reckoning_speed", "dead_reckoning_speed", "m/s", "positive"),
                           ("depth_wet_depth", "depth_wet_depth", "m", noise),
-                          ("baro_bandwidth", "baro_bandwidth", "rad/s", noise),
-                          ("baro_wet_altitude", "baro_wet_altitude", "m", "positive")])
+                          ("baro_wet_altitude", "baro_wet_altitude", "m", "positive"),
+                          ("initial_position", "initial_position", "m", "positive"),
+                          ("initial_velocity", "initial_velocity", "m/s", "positive"),
+                          ("initial_attitude", "initial_attitude", "rad", "positive"),
+                          ("initial_gyro_bias", "initial_gyro_bias", "rad/s", "positive"),
+                          ("initial_accel_bias", "initial_accel_bias", "m/s^2", "positive")])
     top.done()
     a = lambda x: jnp.asarray(x, dtype)
     est = EstimatorParams(**{k: a(v) for k, v in out.items()})
