@@ -171,6 +171,30 @@ def test_level_flight_pitch_loop_at_its_trim_has_its_margins():
     assert 0.3 < m.gain_crossover_hz < 5.0
 
 
+def test_hover_loops_at_rest_have_their_margins():
+    """The hover controller at rest 5 m up (in a 2 cm/s breeze: at exactly zero airspeed the
+    aerodynamics' |v| has no derivative), broken at one rotor's throttle and at one W1/W2 tilt:
+    the margins docs/flight.md states (rotor: gain 7.6, phase 39 deg at 2.4 Hz; tilt: gain 1.44,
+    phase 39 deg at 1.6 Hz, 2026-12-22), no less than a gain margin of 4 (rotor) and a phase
+    margin of 30 deg. A heading attitude gain of 6 (before 2026-12-22) gave the rotor loop 3 deg."""
+    from zspuffin.analysis.margins import loop_margins
+    from zspuffin.core.types import complete_state
+    from zspuffin.scenarios import _hover_state
+
+    env = make_environment(wind_e=(0.02, 0.0, 0.0))
+    inp = hover_inputs(P, CFG, [0.0], [[0.0, 0.0, 5.0]])
+    c = HoverController()
+    tr = rollout(P, env, complete_state(P, _hover_state(P, env, 5.0)), c, inp, 15.0)
+    s, cs = tr.final_state, tr.final_ctrl_state
+    assert float(jnp.linalg.norm(s.omega_b)) < 1e-4 and float(jnp.linalg.norm(s.velocity_b)) < 1e-3  # at rest
+    rotor = loop_margins(P, env, c, inp, s, cs, ("throttle", 0), t=15.0)
+    tilt = loop_margins(P, env, c, inp, s, cs, ("wing_angle_rad", 0), t=15.0)
+    print("rotor", rotor, "tilt", tilt)
+    assert rotor.spectral_radius < 1.0
+    assert rotor.gain_margin_up > 4.0 and rotor.phase_margin_deg > 30.0
+    assert tilt.gain_margin_up > 1.3 and tilt.phase_margin_deg > 30.0  # the pitch loop's gain margin is low (docs)
+
+
 def test_water_exit_from_floating_completes_into_stable_hover():
     from zspuffin.app.runner import run_scenario
 
