@@ -113,7 +113,7 @@ SETTINGS = st.one_of(st.sampled_from(PARAMS), st.sampled_from(["env." + k for k 
 SET_VALUES = st.one_of(
     st.floats().map(repr), st.integers(-10**25, 10**25).map(str), st.text(max_size=16),
     st.sampled_from(["nan", "inf", "-inf", "1e999", "-0", "0x10", "1_000", "true", "[]", "[1, 2]", "[1, 2, 3]",
-                     "[nan, 1, 2]", "[[1, 2], [3, 4]]", "{}", '"x"', "", "1e-320", "float32", "sensed", "jonswap"]))
+                     "[nan, 1, 2]", "[[1, 2], [3, 4]]", "{}", '"x"', "", "1e-320", "float32", "sensed", "jonswap", "dryden"]))
 
 
 @settings(max_examples=300, **FUZZ)

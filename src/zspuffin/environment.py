@@ -1,4 +1,4 @@
-"""Media (air, water), the free surface and its waves, wind and current.
+"""Media (air, water), the free surface and its waves, wind, its turbulence and current.
 
 The surface elevation is a sum of linear (Airy) components; flat water has none. Every force
 element asks :func:`wetted_fraction` for its share under water: a linear ramp over the
@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .core.types import Environment, WaveField
+from .core.types import Environment, Turbulence, WaveField
 
 # Fresh water and air at 20 C, 1 atm (ITTC 2011 fresh-water table; ISA-like air).
 RHO_WATER_FRESH = 998.2  # kg/m^3
@@ -90,15 +90,76 @@ def jonswap_sea(key, hs, tp, direction_rad=0.0, n_components=32, depth=10.0, gam
     )
 
 
+def no_turbulence(dtype=jnp.float64) -> Turbulence:
+    z = jnp.zeros((0,), dtype)
+    z3 = jnp.zeros((0, 3), dtype)
+    one, zero = jnp.ones((), dtype), jnp.zeros((), dtype)
+    return Turbulence(wavenumber=z, amplitude=z3, phase=z3, cos_dir=one, sin_dir=zero, speed=zero)
+
+
+FT = 0.3048  # m
+DRYDEN_MIN_ALTITUDE_M = 10 * FT  # the low-altitude model's lowest height
+DRYDEN_MAX_ALTITUDE_M = 1000 * FT  # and its highest
+
+
+def dryden_scales(wind_20ft, altitude):
+    """Standard deviations (sigma_u, sigma_v, sigma_w, m/s) and scale lengths (L_u, L_v, L_w, m)
+    of MIL-F-8785C's low-altitude Dryden model (below 1000 ft): sigma_w = 0.1 W20,
+    sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4, L_w = h, L_u = L_v = h / (0.177 +
+    0.000823 h)^1.2, with h in feet (at least 10 ft) and W20 the mean wind 20 ft above ground."""
+    h = max(float(altitude), DRYDEN_MIN_ALTITUDE_M) / FT
+    c = 0.177 + 0.000823 * h
+    s_w = 0.1 * float(wind_20ft)
+    s_u = s_w / c**0.4
+    L_u = h / c**1.2 * FT
+    return (s_u, s_u, s_w), (L_u, L_u, h * FT)
+
+
+def dryden_spectra(wavenumber, sigmas, lengths):
+    """One-sided Dryden spectra Phi (m^2/s^2 per rad/m) of the along-wind (u), cross-wind (v)
+    and vertical (w) gusts at spatial frequencies ``wavenumber`` (rad/m), (..., 3):
+    Phi_u = s^2 (2 L / pi) / (1 + (L k)^2), Phi_v,w = s^2 (L / pi) (1 + 3 (L k)^2) / (1 + (L k)^2)^2.
+    Each integrates to s^2 over k in [0, inf)."""
+    k = np.asarray(wavenumber, float)[..., None]
+    s2, L = np.asarray(sigmas, float) ** 2, np.asarray(lengths, float)
+    x2 = (L * k) ** 2
+    long = s2 * 2 * L / np.pi / (1 + x2)
+    lat = s2 * L / np.pi * (1 + 3 * x2) / (1 + x2) ** 2
+    return np.concatenate([long[..., :1], lat[..., 1:]], axis=-1)
+
+
+def dryden_turbulence(key, wind_e, altitude=10.0, n_components=64, k_min_factor=0.01, k_max=10.0,
+                      dtype=jnp.float64) -> Turbulence:
+    """Frozen Dryden turbulence in the mean wind ``wind_e`` (its speed taken as W20; the scale
+    lengths and intensities of ``dryden_scales`` at ``altitude``, one height for the whole field).
+    Wavenumbers log-spaced from ``k_min_factor / L_u`` to ``k_max`` rad/m (0.6 m waves: the
+    vehicle's size; the spectra's tails beyond lose under 1 % of the variance), a_i = sqrt(2
+    Phi(k_i) dk_i), phases from ``key``. No mean wind: no turbulence."""
+    wind = np.asarray(wind_e, float)
+    speed = float(np.linalg.norm(wind[:2]))
+    if speed == 0.0:
+        return no_turbulence(dtype)
+    sigmas, lengths = dryden_scales(speed, altitude)
+    edges = np.geomspace(k_min_factor / lengths[0], k_max, n_components + 1)
+    k = np.sqrt(edges[:-1] * edges[1:])
+    amp = np.sqrt(2 * dryden_spectra(k, sigmas, lengths) * np.diff(edges)[:, None])
+    phase = np.asarray(jax.random.uniform(key, (n_components, 3), minval=0.0, maxval=2 * np.pi))
+    f = lambda x: jnp.asarray(x, dtype)
+    return Turbulence(wavenumber=f(k), amplitude=f(amp), phase=f(phase), cos_dir=f(wind[0] / speed),
+                      sin_dir=f(wind[1] / speed), speed=f(speed))
+
+
 def make_environment(*, waves: WaveField | None = None, rho_water=RHO_WATER_FRESH, rho_air=RHO_AIR,
-                     wind_e=(0.0, 0.0, 0.0), current_e=(0.0, 0.0, 0.0),
+                     wind_e=(0.0, 0.0, 0.0), current_e=(0.0, 0.0, 0.0), turbulence: Turbulence | None = None,
                      gravity=GRAVITY, bounds_xy=1.0e4, bounds_z=(-500.0, 5000.0)) -> Environment:
-    """Media, surface, wind and current; the water depth belongs to the wave field."""
+    """Media, surface, wind (mean and turbulence) and current; the water depth belongs to the wave field."""
     f = lambda x: jnp.asarray(x, jnp.float64)
     return Environment(
         gravity=f(gravity), rho_air=f(rho_air), rho_water=f(rho_water), mu_air=f(MU_AIR), mu_water=f(MU_WATER),
         wind_e=f(wind_e), current_e=f(current_e),
-        waves=waves if waves is not None else no_waves(), bounds_xy=f(bounds_xy), bounds_z=f(bounds_z),
+        waves=waves if waves is not None else no_waves(),
+        turbulence=turbulence if turbulence is not None else no_turbulence(),
+        bounds_xy=f(bounds_xy), bounds_z=f(bounds_z),
     )
 
 
@@ -106,6 +167,18 @@ def make_environment(*, waves: WaveField | None = None, rho_water=RHO_WATER_FRES
 def _wave_arg(w: WaveField, x, y, t):
     """Phase of each component at points (...,): shape (..., K)."""
     return w.wavenumber * (x[..., None] * w.cos_dir + y[..., None] * w.sin_dir) - w.omega * t + w.phase
+
+
+def wind_at(env: Environment, x, y, t):
+    """Air velocity (3-tuple of inertial components, each of x's shape) at horizontal positions
+    (x, y) and time t: the mean wind plus the frozen gusts passing there (no turbulence: the mean)."""
+    tb = env.turbulence
+    s = x * tb.cos_dir + y * tb.sin_dir - tb.speed * t
+    c = tb.amplitude * jnp.cos(tb.wavenumber[:, None] * s[..., None, None] + tb.phase)  # (..., K, 3)
+    g = jnp.sum(c, axis=-2)
+    u, v, w = g[..., 0], g[..., 1], g[..., 2]
+    return (env.wind_e[0] + u * tb.cos_dir - v * tb.sin_dir, env.wind_e[1] + u * tb.sin_dir + v * tb.cos_dir,
+            env.wind_e[2] + w)
 
 
 def surface_elevation(env: Environment, x, y, t):

@@ -1,5 +1,5 @@
-"""Command line: ``zspuffin run SCENARIO ...``, ``zspuffin scenarios``, ``zspuffin rotors``,
-``zspuffin trim``, ``zspuffin calibrate``, ``zspuffin reproduce`` and
+"""Command line: ``zspuffin run SCENARIO ...``, ``zspuffin scenarios``, ``zspuffin campaign``,
+``zspuffin rotors``, ``zspuffin trim``, ``zspuffin calibrate``, ``zspuffin reproduce`` and
 ``zspuffin export-firmware``."""
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from ..components.rotor import static_table
 from ..config import configure
 from ..environment import RHO_AIR, RHO_WATER_FRESH
 from ..vehicle.loader import VehicleFileError, load_vehicle, parse_override
+from .campaign import campaign_figure, run_campaign
 from .calibrate import CalibrationError, calibrate, default_targets_path, load_targets, start_values
 from .firmware import ExportError, export_firmware
 from .output import write_outputs
@@ -67,6 +68,25 @@ def _parser():
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary on stdout")
     sub.add_parser("scenarios", help="list the scenarios", description="List the named scenarios with a one-line description.")
+    cp = sub.add_parser("campaign", help="a scenario on the sensed state over many sensor seeds: its success rate",
+                        description="Run a scenario on the sensed state (sim.state=sensed) once per sensor seed, in "
+                                    "steady wind and JONSWAP waves if asked (each seed its own sea), and report the "
+                                    "success rate, each failure's phase and cause and the spread of the phase times.")
+    cp.add_argument("scenario", help="scenario name (see `zspuffin scenarios`)")
+    cp.add_argument("--seeds", type=int, required=True, metavar="N", help="number of seeds")
+    cp.add_argument("--first-seed", type=int, default=0, metavar="K", help="the first seed (default 0)")
+    cp.add_argument("--wind", type=float, default=0.0, metavar="M/S", help="steady wind speed (default 0)")
+    cp.add_argument("--wind-direction", type=_direction, default=0.0, metavar="DEG",
+                    help="direction the wind blows towards, from +x (the flight direction) towards +y (default 0: a "
+                         "tail wind), or 'random': each seed its own")
+    cp.add_argument("--turbulence", action="store_true",
+                    help="Dryden gusts in the mean wind (MIL-F-8785C low-altitude, intensity from --wind), each seed its own")
+    cp.add_argument("--waves", type=float, default=0.0, metavar="HS", help="JONSWAP significant wave height, m (default 0: flat)")
+    cp.add_argument("--waves-tp", type=float, default=2.0, metavar="S", help="JONSWAP peak period (default 2 s)")
+    _vehicle_options(cp, "override a parameter, as for `zspuffin run`; repeatable")
+    cp.add_argument("--json", default=None, metavar="FILE", help="write the campaign summary (success_rate, failures, runs) to FILE")
+    cp.add_argument("--figure", default=None, metavar="FILE", help="write the outcome and phase-time figure (PNG) to FILE")
+    cp.add_argument("--quiet", action="store_true", help="no line per run")
     rot = sub.add_parser("rotors", help="static rotor performance in air and water",
                          description="Steady static thrust, speed, current and power of the rotors (vehicle held still, "
                                      "all rotors at the same throttle) in air and in water.")
@@ -138,6 +158,8 @@ def main(argv=None) -> int:
         return 0
 
 
+    if args.command == "campaign":
+        return _campaign(args)
     if args.command == "rotors":
         return _rotors(args)
     if args.command == "export-firmware":
@@ -213,6 +235,53 @@ def writable_file(path: Path) -> str | None:
     except OSError as e:
         return f"cannot be checked: {e.strerror or e}"
     return writable_folder(path.parent)
+
+
+def _direction(text: str):
+    """--wind-direction: degrees, or 'random' (None)."""
+    if text.strip().lower() == "random":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected degrees or 'random'") from None
+
+
+def _campaign(args) -> int:
+    for option, path in (("--json", args.json), ("--figure", args.figure)):  # before the runs: nothing lost after
+        problem = writable_file(Path(path)) if path else None
+        if problem:
+            print(f"zspuffin: error: {option} {path}: {problem}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+
+    def line(k, run):
+        if not args.quiet:
+            what = "complete" if run["success"] else f"FAILED in {run['last_phase']}: {run['cause']}"
+            wind = "" if run["wind_direction_deg"] is None else f" (wind towards {run['wind_direction_deg']:.0f} deg)"
+            print(f"  seed {k}{wind}: {what}", flush=True)
+
+    try:
+        summary = run_campaign(args.scenario, args.seeds, first_seed=args.first_seed, wind=args.wind,
+                               wind_direction_deg=args.wind_direction, waves_hs=args.waves, waves_tp=args.waves_tp,
+                               turbulence=args.turbulence, vehicle=args.vehicle, overrides=args.overrides, progress=line)
+    except (ConfigError, VehicleFileError) as e:
+        print(f"zspuffin: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"{args.scenario}: {summary['completed']} of {summary['seeds']} complete "
+          f"(success_rate {summary['success_rate']:.3f}), sensed state, wind {args.wind} m/s"
+          f"{' with Dryden gusts' if args.turbulence else ''}, "
+          f"waves {'Hs ' + str(args.waves) + ' m' if args.waves > 0 else 'flat'}")
+    for f in summary["failures"]:
+        print(f"  seed {f['seed']}: failed in {f['phase']}: {f['cause']}")
+    if args.json and (rc := _write_json(args.json, summary)):
+        return rc
+    if args.figure:
+        try:
+            campaign_figure(summary, args.figure)
+        except OSError as e:
+            print(f"zspuffin: error: cannot write {args.figure}: {e.strerror or e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    return 0
 
 
 def _rotors(args) -> int:

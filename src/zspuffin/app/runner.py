@@ -47,6 +47,8 @@ ENV_KEYS = {
     "waves.hs": "nonneg", "waves.tp": "positive", "waves.direction_deg": "number",
     "waves.components": "count", "waves.seed": "seed", "waves.gamma": "positive",
     "bounds_xy": "positive", "bounds_z": "vec2",
+    "turbulence.kind": ("none", "dryden"), "turbulence.seed": "seed", "turbulence.altitude": "positive",
+    "turbulence.components": "count",
 }
 SIM_KEYS = {"sim_dt": "positive", "ctrl_dt": "positive", "precision": ("float64", "float32"),
             "state": ("true", "sensed"), "sensor_seed": "seed"}
@@ -121,6 +123,27 @@ def build_environment(settings: dict[str, Any]) -> Environment:
                "jonswap": {"waves.hs", "waves.tp", "waves.components", "waves.seed", "waves.gamma"}}[kind]
     if wave_keys - allowed:
         raise ConfigError(f"--set env.{sorted(wave_keys - allowed)[0]}: not used by env.waves.kind={kind!r}")
+    turbulence = s.pop("turbulence.kind", "none")
+    gust_keys = {k for k in s if k.startswith("turbulence.")}
+    if gust_keys and turbulence != "dryden":
+        raise ConfigError(f"--set env.{sorted(gust_keys)[0]}: only used with env.turbulence.kind=dryden")
+    gusts = None
+    if turbulence == "dryden":
+        wind = s.get("wind_e", (0.0, 0.0, 0.0))
+        if math.hypot(wind[0], wind[1]) == 0.0:
+            raise ConfigError("--set env.turbulence.kind=dryden: needs a horizontal mean wind (env.wind_e), which "
+                              "sets its intensity and carries the gusts")
+        altitude = s.pop("turbulence.altitude", 10.0)
+        if altitude > envm.DRYDEN_MAX_ALTITUDE_M:
+            raise ConfigError(f"--set env.turbulence.altitude={altitude!r}: the low-altitude Dryden model holds below "
+                              f"1000 ft ({envm.DRYDEN_MAX_ALTITUDE_M} m)")
+        with np.errstate(all="raise"):
+            try:
+                gusts = envm.dryden_turbulence(jax.random.PRNGKey(s.pop("turbulence.seed", 0)), wind, altitude,
+                                               s.pop("turbulence.components", 64))
+            except FloatingPointError:
+                raise ConfigError(f"--set env.wind_e={list(wind)}: too strong a wind for the turbulence model "
+                                  "(its gusts overflow)") from None
     g = s.get("gravity", envm.GRAVITY)
     if kind == "regular":
         waves = envm.regular_wave(s.pop("waves.height", 0.1), s.pop("waves.period", 2.0), direction, depth, g=g)
@@ -132,7 +155,7 @@ def build_environment(settings: dict[str, Any]) -> Environment:
                                  s.pop("waves.components", 32), depth, s.pop("waves.gamma", 3.3), g=g)
     return envm.make_environment(
         waves=waves, rho_water=s.get("rho_water", envm.RHO_WATER_FRESH), rho_air=s.get("rho_air", envm.RHO_AIR),
-        wind_e=s.get("wind_e", (0.0, 0.0, 0.0)), current_e=s.get("current_e", (0.0, 0.0, 0.0)), gravity=g,
+        wind_e=s.get("wind_e", (0.0, 0.0, 0.0)), current_e=s.get("current_e", (0.0, 0.0, 0.0)), turbulence=gusts, gravity=g,
         bounds_xy=s.get("bounds_xy", 1.0e4), bounds_z=s.get("bounds_z", (-500.0, 5000.0)))
 
 

@@ -607,7 +607,7 @@ class TransitionInputs:
     level: LevelInputs
     start: jnp.ndarray  # s, when the pitch-over begins
     pitch_time: jnp.ndarray  # s, duration of the pitch ramp from vertical to the trim incidence
-    level_wait: jnp.ndarray  # s after the ramp: level flight takes over then even below 80 % of the trim speed
+    level_wait: jnp.ndarray  # s after a ramp: level flight (hover) takes over then even below 80 % of the trim speed (above hover_speed)
     altitude_gains: jnp.ndarray  # (3,): P (1/s^2), D (1/s), I (1/s^3) of the thrust's altitude loop
     wing_effect: jnp.ndarray  # N/rad per Pa: lift slope x area of W1 + W2 (the tilt also turns the wings)
     back_start: jnp.ndarray  # s, when the pitch-up back to hover begins (inf: stay in level flight)
@@ -736,9 +736,10 @@ class TransitionController:
     vertical. The wings stall on the way, so the share of the weight they carry is not known
     from the speed: a first-order observer (time constant ``observer_time``) estimates the
     vertical force other than the thrust from the measured vertical acceleration, m a_z - T sin(pitch)
-    (as an accelerometer-based autopilot would), and the thrust makes up the rest. Once the
-    ramp is done and the speed is below ``hover_speed``, hover control takes over at the point
-    reached (rate and velocity integrators carried on).
+    (as an accelerometer-based autopilot would), and the thrust makes up the rest. Once the nose
+    is within 0.2 rad of vertical and the speed below ``hover_speed`` (or, nose up, ``level_wait``
+    after the speed ramp whatever the speed: in a wind the speed over ground need not fall below
+    it), hover control takes over at the point reached (rate and velocity integrators carried on).
     """
 
     dt: float = 0.01
@@ -825,7 +826,10 @@ class TransitionController:
         ramp_done = t - cs.t_phase >= inputs.pitch_time
         over_done = (ph == PITCH_OVER) & ramp_done & ((speed > 0.8 * inputs.level.trim_speed)
                                                       | (t - cs.t_phase >= inputs.pitch_time + inputs.level_wait))
-        up_done = (ph == PITCH_UP) & (speed < inputs.hover_speed) & (nose_up > 0.5 * jnp.pi - 0.2)
+        # (or, nose up, level_wait after the speed ramp at any speed: in a wind the speed over ground need not
+        # fall below hover_speed, and the pitch-up has no authority across the path; the hover's position loop has)
+        up_done = (ph == PITCH_UP) & (nose_up > 0.5 * jnp.pi - 0.2) & (
+            (speed < inputs.hover_speed) | (t - cs.t_phase >= inputs.back_time + inputs.level_wait))
         nxt = jnp.where((ph == HOVER_PHASE) & (t >= inputs.start), PITCH_OVER,
                         jnp.where(over_done, LEVEL_PHASE,
                                   jnp.where((ph == LEVEL_PHASE) & (t >= inputs.back_start), PITCH_UP,

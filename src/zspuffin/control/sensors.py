@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..environment import surface_elevation
+from ..environment import surface_elevation, wind_at
 from ..core.frames import R_from_quat, cross, matTvec, matvec, quat_derivative, quat_mul, quat_normalize
 from ..vehicle.loader import VehicleFileError, _Section, check_meta, read_toml, reraise_as
 from ..core.types import Environment, State, pytree, replace
@@ -256,7 +256,8 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
     gps_v = v_ant_e + params.gps_velocity_noise * w[16:19]
     fix = take[3] & ready[0]
 
-    u = v_b + cross(om, params.pitot_position_b) - matTvec(R, env.wind_e)
+    wind_e = jnp.stack(wind_at(env, p[0], p[1], t))  # at the CG (the gusts are uniform over the vehicle)
+    u = v_b + cross(om, params.pitot_position_b) - matTvec(R, wind_e)
     v_axis = jnp.sum(params.pitot_axis_b * u)
     q = 0.5 * env.rho_air * v_axis * jnp.abs(v_axis) + ss.pitot_bias + params.pitot_pressure_noise * w[19]
     airspeed = jnp.sign(q) * jnp.sqrt(2 * jnp.abs(q) / env.rho_air)
@@ -269,7 +270,7 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
     g = env.gravity
     z_b, eta_b = points_e[3, 2], eta[3]
     dp = jnp.where(below[3] > 0, -env.rho_air * g * eta_b + env.rho_water * g * below[3], -env.rho_air * g * z_b)
-    u_baro = v_b + cross(om, params.baro_position_b) - matTvec(R, env.wind_e)
+    u_baro = v_b + cross(om, params.baro_position_b) - matTvec(R, wind_e)
     dp = dp + jnp.where(below[3] > 0, 0.0, params.baro_dynamic_coefficient * 0.5 * env.rho_air * jnp.sum(u_baro * u_baro))
     baro_bias = jnp.where(take[5], ss.baro_bias + params.baro_bias_walk * jnp.sqrt(elapsed[5]) * w_baro[0], ss.baro_bias)
     dp = dp + baro_bias + params.baro_pressure_noise * w_baro[1]

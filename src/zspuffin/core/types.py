@@ -274,6 +274,20 @@ class WaveField:
 
 
 @pytree
+class Turbulence:
+    """Frozen gusts carried by the mean wind (Taylor's hypothesis): with s = x cos d + y sin d - U t
+    the along-wind coordinate of the air, each gust axis is sum_i a_i cos(k_i s + e_i)
+    (``environment.dryden_turbulence``; no components: no gusts)."""
+
+    wavenumber: jax.Array  # (K,) rad/m, along the mean wind
+    amplitude: jax.Array  # (K, 3) m/s, of the along-wind, cross-wind (horizontal) and vertical gust
+    phase: jax.Array  # (K, 3) rad
+    cos_dir: jax.Array  # -, direction d the mean wind blows towards
+    sin_dir: jax.Array
+    speed: jax.Array  # m/s, U: the field moves with the mean wind
+
+
+@pytree
 class Environment:
     """Media, gravity, wind, current, the wave field and the world bounds (``make_environment``)."""
 
@@ -282,9 +296,10 @@ class Environment:
     rho_water: jax.Array  # kg/m^3
     mu_air: jax.Array  # Pa s
     mu_water: jax.Array  # Pa s
-    wind_e: jax.Array  # (3,) m/s, uniform air velocity, inertial axes
+    wind_e: jax.Array  # (3,) m/s, mean air velocity, inertial axes (gusts: turbulence)
     current_e: jax.Array  # (3,) m/s, uniform water velocity, inertial axes
     waves: WaveField
+    turbulence: Turbulence
     bounds_xy: jax.Array  # m, |x|, |y| beyond this the run stops (left the world)
     bounds_z: jax.Array  # (2,) m, [lowest, highest] z of the CG allowed
 

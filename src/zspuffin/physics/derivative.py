@@ -80,7 +80,7 @@ def derivative(p: VehicleParams, env: Environment, k: VehicleConstants, x, held:
     th = strip_wing_rate(k, rate) if dynamic else None
 
     im = immersion(p, env, k, g, pos, R, t)
-    cur, wnd = body_rows(R, env.current_e), body_rows(R, env.wind_e)
+    cur, wnd = body_rows(R, env.current_e), environment_flow.wind_rows(env, R, pos, t)
     v_rel_cg, rho_cg = environment_flow.at_cg(env, vr, cur, wnd, im.hull_fraction)
     nu_r = tuple(vr[i] - cur[i] for i in range(3)) + wr  # relative to the current
 

@@ -12,6 +12,7 @@ from ..core.frames import R_from_quat, matvec
 from ..core.rows import TRIL, body_rows, dot_rows, rotation_rows, symmetric_rows
 from ..core.types import Controls, Environment, State, VehicleParams, complete_state
 from . import added_mass as am
+from . import environment_flow
 from .constants import vehicle_constants
 from .geometry import geometry, rotor_wing_rate, strip_wing_rate
 from .immersion import Immersion, immersion
@@ -115,7 +116,7 @@ def rotor_outputs(p: VehicleParams, env: Environment, state: State, controls: Co
     state = complete_state(p, state)
     k, g, R = _stages(p, state)
     v, om = tuple(state.velocity_b), tuple(state.omega_b)
-    cur, wnd = body_rows(R, env.current_e), body_rows(R, env.wind_e)
+    cur, wnd = body_rows(R, env.current_e), environment_flow.wind_rows(env, R, state.position_e, t)
     wrench, accel, _, out = rotor_loads(p, env, k, g, controls.throttle, state.rotor_speed, state.position_e, R, v, om,
                                         cur, wnd, t, rotor_wing_rate(k, state.wing_rate))
     return jnp.stack(wrench), accel, out
@@ -144,7 +145,7 @@ def wing_loads(p: VehicleParams, env: Environment, state: State, nu_dot, t=0.0):
     state = complete_state(p, state)
     k, g, R = _stages(p, state)
     v, om = tuple(state.velocity_b), tuple(state.omega_b)
-    cur, wnd = body_rows(R, env.current_e), body_rows(R, env.wind_e)
+    cur, wnd = body_rows(R, env.current_e), environment_flow.wind_rows(env, R, state.position_e, t)
     im = immersion(p, env, k, g, state.position_e, R, t)
     th = strip_wing_rate(k, state.wing_rate)
     flow = strip_flow(env, k, g, im, state.position_e, R, v, om, cur, wnd, t, th)
