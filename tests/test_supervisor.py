@@ -249,3 +249,36 @@ def test_a_level_leg_going_wrong_is_aborted_into_the_pitch_up_and_hover():
     R = R_from_quat(tr.final_state.quat_be)
     assert float(R[2, 0]) > np.cos(np.radians(15.0))  # nose up: hovering again
     assert float(np.linalg.norm(tr.final_state.velocity_b)) < 1.0 and float(tr.final_state.position_e[2]) > 3.0
+
+
+def test_a_lost_water_exit_cuts_the_rotors_and_begins_again():
+    """One supervisor call in a water exit that hover control has taken over (exit phase 1), the
+    nose back down to 10 deg with the CG 0.2 m up (as in 5 m/s of cross wind over waves): the exit
+    starts again from its first phase with the throttle ramp exit_retry_wait s away (rotors off
+    now), counted and logged; with the nose up at the same height nothing happens."""
+    import jax.numpy as jnp
+
+    from zspuffin.control.supervisor import EXIT_RETRY_WAIT_S, WATER_EXIT, plan_inputs
+    from zspuffin.core.types import complete_state, make_state, replace
+
+    p, cfg = load_vehicle(), load_flight_config()
+    inputs = plan_inputs(exit_inputs(p, cfg), [("floating", 1.0), ("water-exit", 0.0), ("hover", 2.0)])
+    sup = Supervisor()
+    call = jax.jit(lambda cs, t, s: sup(inputs, cs, t, s))
+
+    def at(nose_deg):
+        s = complete_state(p, make_state((0.0, 0.0, 0.2), (0.0, -np.radians(nose_deg), 0.0)))
+        cs = sup.init(inputs, s)
+        cs = replace(cs, step=jnp.asarray(1, jnp.int32), mode=jnp.asarray(WATER_EXIT, jnp.int32),
+                     exit=replace(cs.exit, phase=jnp.asarray(1, jnp.int32)))
+        return call(cs, 20.0, s)
+
+    cs, u = at(10.0)
+    assert int(cs.retries) == 1 and int(cs.exit.phase) == 0 and int(cs.mode) == WATER_EXIT
+    assert float(cs.exit.t_start) == pytest.approx(20.0 + EXIT_RETRY_WAIT_S)
+    assert np.all(np.asarray(u.throttle) == 0.0)
+    log = mode_log(np.array([19.99, 20.0]), jax.tree.map(lambda a, b: np.stack([a, b]), sup.init(inputs, complete_state(
+        p, make_state((0.0, 0.0, 0.2)))), cs))
+    assert log[-1]["reason"] == "water exit lost: rotors off, retried"
+    cs, u = at(80.0)
+    assert int(cs.retries) == 0 and int(cs.exit.phase) == 1

@@ -6,7 +6,9 @@ sequence of steps, each a mode with a planned time (s) and, for hover, a positio
 It moves on to the next step when the current one is done and its planned time is over:
 
     floating           done at once (waits its planned time)
-    water-exit         done when vertical flight has been held ``vertical_hold`` s
+    water-exit         done when vertical flight has been held ``vertical_hold`` s (a lost exit,
+                       the nose back below ``exit_retry_pitch`` near the surface after the
+                       hand-over, begins again: rotors off for ``exit_retry_wait`` s, logged)
     hover              done at once (its set-point: the step's position, NaN: where it began)
     transition         from hover: done when level flight is reached (pitch-over);
                        from level flight: done when hovering again (pitch-up)
@@ -58,15 +60,22 @@ MODES = ("floating", "water-exit", "hover", "transition", "level-flight", "water
 FLOATING, WATER_EXIT, HOVER, TRANSITION, LEVEL, WATER_ENTRY, VECTORED, FLAPPING = range(len(MODES))
 REASONS = ("start", "planned time over", "vertical flight held", "level flight reached", "hovering again",
            "CG below the touch-down height: rotors off", "CG under the surface",
-           "aborted: below the abort height", "aborted: slower than the abort speed")
+           "aborted: below the abort height", "aborted: slower than the abort speed",
+           "water exit lost: rotors off, retried")
 (START, TIME_OVER, VERTICAL_HELD, LEVEL_REACHED, HOVERING_AGAIN, ROTORS_OFF, UNDER_SURFACE, ABORT_LOW,
- ABORT_SLOW) = range(len(REASONS))
+ ABORT_SLOW, EXIT_RETRY) = range(len(REASONS))
 
 
 # a level leg is aborted below this CG height (the blueprint flies at 10 m; the pitch-up back to hover
 # loses under 2 m, docs/flight.md) or below this share of its trim speed (the level trims end at 18 m/s of 24)
 ABORT_HEIGHT_M = 3.0
 ABORT_SPEED_FRACTION = 0.5
+# a water exit is lost when, after hover control took over, the nose falls back below this pitch with
+# the CG still this near the surface (seen in wind and waves: it skims across the water, thrust level);
+# the rotors are cut, and after the wait it starts again from floating
+EXIT_RETRY_PITCH_RAD = float(np.radians(30.0))
+EXIT_RETRY_HEIGHT_M = 1.0
+EXIT_RETRY_WAIT_S = 2.0
 
 
 @pytree
@@ -87,6 +96,9 @@ class SupervisorInputs:
     vertical_hold: jnp.ndarray  # s, ... held this long
     abort_height: jnp.ndarray  # m, level flight with the CG below this height is aborted: the pitch-up back to hover begins
     abort_speed: jnp.ndarray  # m/s, ... and so is level flight slower than this
+    exit_retry_pitch: jnp.ndarray  # rad, a water exit whose nose falls below this after the hand-over ...
+    exit_retry_height: jnp.ndarray  # m, ... with the CG below this height is lost: rotors off, and again
+    exit_retry_wait: jnp.ndarray  # s, ... after this wait
     transition: object = None  # TransitionInputs
     vectored: object = None  # VectoredInputs
     cpg: object = None  # CPGInputs
@@ -95,7 +107,8 @@ class SupervisorInputs:
 def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=None, descent_rate=0.6,
                 touch_height=0.4, vertical_tolerance=np.radians(15.0), vertical_rate=0.5,
                 vertical_hold=0.5, length: int | None = None, abort_height=ABORT_HEIGHT_M,
-                abort_speed_fraction=ABORT_SPEED_FRACTION) -> SupervisorInputs:
+                abort_speed_fraction=ABORT_SPEED_FRACTION, exit_retry_pitch=EXIT_RETRY_PITCH_RAD,
+                exit_retry_height=EXIT_RETRY_HEIGHT_M, exit_retry_wait=EXIT_RETRY_WAIT_S) -> SupervisorInputs:
     """Supervisor inputs from a plan ``[(mode name, planned time s[, (x, y, z) m or None[, climb m]]), ...]``.
 
     The position (hover steps only) is the set-point; without it (or None), the point where
@@ -103,7 +116,10 @@ def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=N
     many rows (copies of the last step, never flown), so that plans of different lengths share
     one compiled rollout. A level-flight step going wrong is aborted (the transition after it, the
     pitch-up back to hover, begins at once): the CG below ``abort_height`` m, or the speed below
-    ``abort_speed_fraction`` of the level trim's. Raises ValueError for an unknown mode, a
+    ``abort_speed_fraction`` of the level trim's. A water exit whose nose falls back below
+    ``exit_retry_pitch`` (rad) after hover control took over, with the CG below
+    ``exit_retry_height`` m, is lost: the rotors stop and it begins again after ``exit_retry_wait`` s.
+    Raises ValueError for an unknown mode, a
     negative time, a mode whose controller inputs are missing, a step the vehicle cannot be in after the one before, or a
     ``length`` shorter than the plan. Build SupervisorInputs here (its fields may change).
     """
@@ -150,7 +166,8 @@ def plan_inputs(exit_in: ExitInputs, plan, transition=None, vectored=None, cpg=N
     arrays = SupervisorInputs(exit_in, jnp.asarray(modes, jnp.int32), f(times), f(np.stack(positions)), f(climbs),
                               jnp.asarray(len(modes), jnp.int32), f(descent_rate), f(touch_height),
                               f(vertical_tolerance), f(vertical_rate), f(vertical_hold), f(abort_height),
-                              f(abort_speed), transition, vectored, cpg)
+                              f(abort_speed), f(exit_retry_pitch), f(exit_retry_height), f(exit_retry_wait),
+                              transition, vectored, cpg)
     return arrays if length is None else pad_plan(arrays, length)
 
 
@@ -202,6 +219,7 @@ class SupervisorState:
     heading: jnp.ndarray  # rad, yaw of the nose when the water exit began (hover keeps it); the plan's before
     exit: ExitState
     hover: HoverState
+    retries: jnp.ndarray  # int, water exits lost and begun again
     transition: object  # TransitionState (None without transition inputs)
     vectored: object
     cpg: object
@@ -227,8 +245,8 @@ class Supervisor:
                                jnp.zeros((), jnp.int32), jnp.zeros((), dt), jnp.full((), jnp.nan, dt),
                                jnp.zeros((), bool), self._target(inputs, 0, state.position_e),
                                jnp.asarray(inputs.exit.hover.heading, dt), WaterExitController(self.dt).init(inputs.exit, state),
-                               HoverController(self.dt).init(inputs.exit.hover, state), sub(tc, inputs.transition),
-                               sub(vc, inputs.vectored), sub(cc, inputs.cpg))
+                               HoverController(self.dt).init(inputs.exit.hover, state), jnp.zeros((), jnp.int32),
+                               sub(tc, inputs.transition), sub(vc, inputs.vectored), sub(cc, inputs.cpg))
 
     @staticmethod
     def _target(inputs, k, here):
@@ -285,6 +303,14 @@ class Supervisor:
         exit_in = dataclasses.replace(inputs.exit, hover=dataclasses.replace(inputs.exit.hover, heading=heading))
         exit_state = jax_tree_where(entering(WATER_EXIT), WaterExitController(self.dt).init(exit_in, state), cs.exit)
         exit_state = dataclasses.replace(exit_state, t_start=jnp.where(entering(WATER_EXIT), t, exit_state.t_start))
+        # a water exit gone wrong (the nose back down at the surface after the hand-over) starts again:
+        # rotors off (the throttle ramp begins exit_retry_wait from now), from floating
+        lost = ((mode == WATER_EXIT) & ~advance & (cs.exit.phase == 1) & (nose_up < inputs.exit_retry_pitch)
+                & (z < inputs.exit_retry_height))
+        again = WaterExitController(self.dt).init(exit_in, state)
+        again = dataclasses.replace(again, t_start=jnp.asarray(t + inputs.exit_retry_wait, again.t_start.dtype))
+        exit_state = jax_tree_where(lost, again, exit_state)
+        reason = jnp.where(lost, EXIT_RETRY, reason)
         es_new, u_exit = WaterExitController(self.dt)(exit_in, exit_state, t, state)
         es = jax_tree_where(new_mode == WATER_EXIT, es_new, exit_state)
         # hover continues from the loops of the mode before (water exit or the transition)
@@ -334,7 +360,8 @@ class Supervisor:
             ps = jax_tree_where(new_mode == FLAPPING, ps_new, ps)
             u = jax_tree_where(new_mode == FLAPPING, u_cpg, u)
         return SupervisorState(k_new.astype(jnp.int32), new_mode.astype(jnp.int32), reason.astype(jnp.int32), t_mode,
-                               t_vert, cut, target, heading, es, hs, ts, vs, ps), u
+                               t_vert, cut, target, heading, es, hs, cs.retries + lost.astype(jnp.int32), ts, vs,
+                               ps), u
 
 
 def mode_log(time, ctrl_states: SupervisorState) -> list[dict]:
@@ -344,6 +371,7 @@ def mode_log(time, ctrl_states: SupervisorState) -> list[dict]:
     modes = np.asarray(ctrl_states.mode)
     reasons = np.asarray(ctrl_states.reason)
     cut = np.asarray(ctrl_states.cut)
+    retries = np.asarray(ctrl_states.retries)
     t_mode = np.asarray(ctrl_states.t_mode)
     # row i holds the state after the controller call at t[i - 1]: a change happened at that call
     log = [{"time_s": float(t[0]), "from": None, "to": MODES[int(modes[0])], "reason": REASONS[START]}]
@@ -354,6 +382,9 @@ def mode_log(time, ctrl_states: SupervisorState) -> list[dict]:
         elif cut[i] and not cut[i - 1]:
             log.append({"time_s": float(t[i - 1]), "from": MODES[int(modes[i])], "to": MODES[int(modes[i])],
                         "reason": REASONS[ROTORS_OFF]})
+        elif retries[i] > retries[i - 1]:
+            log.append({"time_s": float(t[i - 1]), "from": MODES[int(modes[i])], "to": MODES[int(modes[i])],
+                        "reason": REASONS[EXIT_RETRY]})
     return log
 
 
