@@ -324,6 +324,16 @@ def test_estimator_takes_z_from_depth_under_water_and_x_y_z_from_the_gps_in_the_
     assert float(est.position_e[2]) == pytest.approx(4.0, abs=0.05)  # the GPS (slow loop, 60 s)
 
 
+def test_a_height_estimate_far_off_is_pulled_back_by_the_depth_sensor():
+    # under water, the height estimate 400 m off with a variance that says 0.5 m (as after a drift the
+    # filter did not see): the depth row is not innovation-gated, so the estimate returns to the
+    # truth (a gated row refused it for ever: 2026-12-22, 200 m off after a dive over waves)
+    under = make_state(position_e=(0.0, 0.0, -1.0))
+    est0 = replace(estimator_init(SP, under), position_e=jnp.asarray([0.0, 0.0, -401.0]))
+    _, est = run_estimator(SP, under, est0)
+    assert float(est.position_e[2]) == pytest.approx(-1.0, abs=0.05)  # the depth offset (1 cm sigma) and noise
+
+
 def test_barometer_reads_the_pressure_altitude_of_its_port_in_air_and_the_hydrostatic_pressure_under_water():
     sp = replace(SP0, baro_resolution=jnp.zeros(()))
     r = np.asarray(sp.baro_position_b)

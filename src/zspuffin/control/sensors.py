@@ -294,7 +294,9 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
 # --------------------------------------------------------------------------- the estimator
 N_ERROR = 15  # error state: position, velocity, attitude (inertial axes), gyro bias, accelerometer bias
 N_ROWS = 10  # measurement rows per call: GPS position (3) and velocity (3), height (1), gravity direction (3)
-N_GATED = 7  # the first rows pass the innovation gate; the gravity rows are gated by the accelerometer's magnitude
+N_GATED = 6  # the GPS rows pass the innovation gate; the height row is not gated (a height estimate that the gate
+# once refused would never be corrected again: seen over waves, where the depth row's error from the unknown surface
+# passed 5 sigma, the estimate drifted and was 200 m off after the exit), the gravity rows by the accelerometer's magnitude
 _P, _V, _TH, _BG, _BA = (slice(3 * i, 3 * i + 3) for i in range(5))
 
 
@@ -332,10 +334,11 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     position, velocity, attitude error (inertial axes), gyro bias and accelerometer bias.
     Prediction: strapdown integration of the bias-corrected gyro and accelerometer, covariance
     ``P = F P F^T + Q`` with the estimator section's noise densities. Corrections, one scalar row
-    at a time (each gated at ``innovation_gate`` standard deviations of its innovation):
+    at a time (the GPS's gated at ``innovation_gate`` standard deviations of their innovation):
     the GPS position (antenna lever arm) and velocity at each new fix; the height from the depth
     sensor while it reads more than ``depth_wet_depth`` (the mean surface taken at 0), else from
-    the barometer while it reads above ``-baro_wet_altitude``; and, only while the GPS is not
+    the barometer while it reads above ``-baro_wet_altitude`` (not innovation-gated: a refused
+    height would never be corrected again); and, only while the GPS is not
     valid (under water, on the water, just out of it), the accelerometer as the gravity
     direction, while its magnitude is within ``accel_gate * g`` of g (not innovation-gated: a
     large tilt error must still be corrected). With the GPS the tilt is
