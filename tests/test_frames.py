@@ -74,3 +74,10 @@ def test_frames_vmap():
     eul = jnp.asarray(ANGLES)
     q = jax.vmap(lambda e: F.quat_from_euler(*e))(eul)
     np.testing.assert_allclose(jax.vmap(F.euler_from_quat)(q), eul, atol=1e-12)
+
+
+def test_skew_is_the_cross_product_matrix():
+    rng = np.random.default_rng(4)
+    for a, b in rng.normal(size=(5, 2, 3)):
+        np.testing.assert_allclose(F.skew(jnp.asarray(a)) @ b, np.cross(a, b), atol=1e-14)
+        np.testing.assert_allclose(F.skew(jnp.asarray(a)).T, -F.skew(jnp.asarray(a)), atol=0)

@@ -173,6 +173,9 @@ def wind_at(env: Environment, x, y, t):
     """Air velocity (3-tuple of inertial components, each of x's shape) at horizontal positions
     (x, y) and time t: the mean wind plus the frozen gusts passing there (no turbulence: the mean)."""
     tb = env.turbulence
+    if tb.wavenumber.shape[0] == 0:  # static: no gusts, the mean wind everywhere
+        shape = jnp.broadcast_shapes(jnp.shape(x), jnp.shape(y))
+        return tuple(jnp.broadcast_to(env.wind_e[j], shape) for j in range(3))
     s = x * tb.cos_dir + y * tb.sin_dir - tb.speed * t
     c = tb.amplitude * jnp.cos(tb.wavenumber[:, None] * s[..., None, None] + tb.phase)  # (..., K, 3)
     g = jnp.sum(c, axis=-2)

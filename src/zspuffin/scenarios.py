@@ -446,14 +446,20 @@ def blueprint_metrics(p, env, time, states: State, controls, final) -> dict:
             "sim_time_s": float(np.asarray(time)[-1] - np.asarray(time)[0])}
 
 
+def ends_in_stable_hover(m: dict) -> bool:
+    """The blueprint's end criterion on its metrics: nose up within 15 deg of vertical, speed below
+    0.5 m/s, body rates below 0.5 rad/s, the CG above 1 m (above the water)."""
+    return (abs(m["final_nose_up_deg"] - 90.0) < 15.0 and m["final_speed_mps"] < 0.5
+            and m["final_rate_radps"] < 0.5 and m["final_cg_height_m"] > 1.0)
+
+
 def blueprint_combine(m: dict) -> dict:
     """mission_complete: the run lasted its whole duration (a failed run is cut short), every
     step of the plan was entered in order, and it ends in stable hover (nose up within 15 deg of
     vertical, speed below 0.5 m/s, body rates below 0.5 rad/s) above the water."""
     changes = [e["to"] for e in m["mode_log"][1:] if e["from"] != e["to"]]
     planned = [s[0] for s in BLUEPRINT_PLAN]
-    hovering = (abs(m["final_nose_up_deg"] - 90.0) < 15.0 and m["final_speed_mps"] < 0.5
-                and m["final_rate_radps"] < 0.5 and m["final_cg_height_m"] > 1.0)
+    hovering = ends_in_stable_hover(m)
     whole = m["sim_time_s"] >= BLUEPRINT_DURATION_S - 0.02
     return {**m, "mission_complete": bool(whole and changes == planned[1:] and hovering)}
 

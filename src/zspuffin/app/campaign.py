@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..scenarios import ends_in_stable_hover
 from .runner import ConfigError, RunResult, run_scenario, status_message
 
 MAX_SEEDS = 10_000
@@ -68,11 +69,9 @@ def _outcome(r: RunResult) -> tuple[bool, str | None]:
         return False, r.error
     if "mission_complete" in r.metrics and not r.metrics["mission_complete"]:
         m = r.metrics
-        hover = (abs(m.get("final_nose_up_deg", 90.0) - 90.0) < 15.0 and m.get("final_speed_mps", 0.0) < 0.5
-                 and m.get("final_rate_radps", 0.0) < 0.5 and m.get("final_cg_height_m", 2.0) > 1.0)
         if m.get("final_mode") != "hover":
             return False, f"the plan was not completed: the run ended in {m.get('final_mode')}"
-        if not hover:
+        if not ends_in_stable_hover(m):
             return False, (f"not in stable hover at the end: nose {m['final_nose_up_deg']:.1f} deg up, speed "
                            f"{m['final_speed_mps']:.2f} m/s, rates {m['final_rate_radps']:.2f} rad/s, "
                            f"height {m['final_cg_height_m']:.2f} m")
@@ -110,7 +109,7 @@ def run_campaign(scenario: str, seeds: int, *, first_seed: int = 0, wind: float 
         ok, cause = _outcome(r)
         wall += r.wall_time_s
         times = {key[2:-2]: v for key, v in r.metrics.items() if key.startswith("t_") and key.endswith("_s")
-                 and isinstance(v, (int, float)) and v is not None}
+                 and isinstance(v, (int, float))}
         for phase, v in times.items():
             phase_times.setdefault(phase, []).append(float(v))
         run = {"seed": k, "success": ok, "status": status_message(r.status), "last_phase": _last_mode(r),

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..environment import surface_elevation, wind_at
-from ..core.frames import R_from_quat, cross, matTvec, matvec, quat_derivative, quat_mul, quat_normalize
+from ..core.frames import R_from_quat, cross, matTvec, matvec, quat_derivative, quat_mul, quat_normalize, skew
 from ..vehicle.loader import VehicleFileError, _Section, check_meta, read_toml, reraise_as
 from ..core.types import Environment, State, pytree, replace
 
@@ -300,12 +300,6 @@ N_GATED = 6  # the GPS rows pass the innovation gate; the height row is not gate
 _P, _V, _TH, _BG, _BA = (slice(3 * i, 3 * i + 3) for i in range(5))
 
 
-def _skew(v):
-    """[v]x, so that _skew(a) @ b = a x b."""
-    z = jnp.zeros_like(v[0])
-    return jnp.stack([jnp.stack([z, -v[2], v[1]]), jnp.stack([v[2], z, -v[0]]), jnp.stack([-v[1], v[0], z])])
-
-
 def estimator_init(params: SensorParams, state: State) -> EstimatorState:
     """Estimate started at a known state (aligned at launch), the bias estimates at zero, the
     covariance diagonal from the ``initial_*`` standard deviations of the estimator section."""
@@ -375,7 +369,7 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     F = jnp.eye(N_ERROR, dtype=dtype)
     F = F.at[_P, _V].set(eye3 * dt)
     F = F.at[_V, _V].add(-jnp.diag(decay))
-    F = F.at[_V, _TH].set(-_skew(matvec(R, f)) * dt)
+    F = F.at[_V, _TH].set(-skew(matvec(R, f)) * dt)
     F = F.at[_V, _BA].set(-R * dt)
     F = F.at[_TH, _BG].set(-R * dt)
     q_diag = jnp.concatenate([jnp.broadcast_to(s * s, (3,)) for s in (
@@ -390,7 +384,7 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     r_ant = matvec(R, params.gps_antenna_b)
     y_gps_p = meas.gps_position_e - (pos + r_ant)
     y_gps_v = meas.gps_velocity_e - (vel + matvec(R, cross(omega, params.gps_antenna_b)))
-    h_gps_p = jnp.zeros((3, N_ERROR), dtype).at[:, _P].set(eye3).at[:, _TH].set(-_skew(r_ant))
+    h_gps_p = jnp.zeros((3, N_ERROR), dtype).at[:, _P].set(eye3).at[:, _TH].set(-skew(r_ant))
     h_gps_v = jnp.zeros((3, N_ERROR), dtype).at[:, _V].set(eye3)
     r_gps_p = jnp.stack([ep.gps_horizontal_noise, ep.gps_horizontal_noise, ep.gps_vertical_noise]) ** 2
     r_gps_v = jnp.broadcast_to(ep.gps_velocity_noise ** 2, (3,))
@@ -407,7 +401,7 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     f_norm = jnp.sqrt(jnp.sum(meas.accel_b * meas.accel_b))
     gravity_ok = ~meas.gps_valid & (jnp.abs(f_norm - g) < ep.accel_gate * g)
     y_grav = f - matTvec(R, up_g)
-    h_grav = jnp.zeros((3, N_ERROR), dtype).at[:, _TH].set(R.T @ _skew(up_g)).at[:, _BA].set(eye3)
+    h_grav = jnp.zeros((3, N_ERROR), dtype).at[:, _TH].set(R.T @ skew(up_g)).at[:, _BA].set(eye3)
     r_grav = jnp.broadcast_to(_held_variance(ep.gravity_noise, params.accel_rate, dt), (3,))
 
     y = jnp.concatenate([y_gps_p, y_gps_v, y_z[None], y_grav])

@@ -33,6 +33,12 @@ def cross(a, b):
     )
 
 
+def skew(v):
+    """The cross-product matrix [v]x of one vector (3,), so that skew(a) @ b = cross(a, b)."""
+    z = jnp.zeros_like(v[0])
+    return jnp.stack([jnp.stack([z, -v[2], v[1]]), jnp.stack([v[2], z, -v[0]]), jnp.stack([-v[1], v[0], z])])
+
+
 def matvec(m, v):
     """m @ v for a (..., 3, 3) matrix and a (..., 3) vector, as an elementwise sum."""
     return jnp.sum(m * v[..., None, :], axis=-1)
