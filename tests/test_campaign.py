@@ -36,6 +36,15 @@ def test_a_failed_run_is_counted_with_its_phase_and_cause():
         **unfinished.metrics, "final_mode": "hover"})
     ok, cause = _outcome(rocking)
     assert not ok and cause.startswith("not in stable hover at the end") and "rates 2.00 rad/s" in cause
+    # hover judged on the thrust axis the hover loop asked for: leaning into a wind as asked (nose
+    # 74 deg up, 73 asked) is stable hover; leaning 16 deg where the loop asked for the vertical is not
+    from zspuffin.scenarios import ends_in_stable_hover
+    leaning = {"final_nose_up_deg": 74.0, "final_speed_mps": 0.2, "final_rate_radps": 0.1, "final_cg_height_m": 4.0}
+    assert ends_in_stable_hover({**leaning, "final_thrust_axis_up_deg": 73.0})
+    assert not ends_in_stable_hover({**leaning, "final_thrust_axis_up_deg": 90.0}) and not ends_in_stable_hover(leaning)
+    ok, cause = _outcome(types.SimpleNamespace(status=0, fail_time=None, error=None, metrics={
+        **leaning, "mission_complete": False, "final_mode": "hover", "final_thrust_axis_up_deg": 90.0}))
+    assert not ok and "nose 74.0 deg up (asked 90.0)" in cause
     done = types.SimpleNamespace(status=0, fail_time=None, error=None, metrics={"mission_complete": True})
     assert _outcome(done) == (True, None)
 

@@ -208,6 +208,58 @@ def test_water_exit_from_floating_completes_into_stable_hover():
     assert m["final_nose_up_deg"] > 75.0 and m["final_cg_height_m"] > 1.0  # hovering, tail-sitter
 
 
+def test_water_exit_from_its_back_is_the_mirror_image_and_hovers_turned_round():
+    """Both floats are stable (waves can capsize the vehicle after a swim, and it stays on its
+    back): from its back the exit tilts W1, W2 the other way and pitches the nose up all the same;
+    it reaches vertical flight about as soon as from its belly (measured 2.79 s against 2.69 s) and
+    hovers with its belly towards +x instead of -x (the heading turned by pi)."""
+    from zspuffin.control.flight import WaterExitController, exit_inputs
+    from zspuffin.core.frames import R_from_quat, quat_from_euler
+    from zspuffin.scenarios import _floating_state, water_exit_metrics
+
+    env = make_environment()
+    out = {}
+    for roll in (0.0, np.pi):
+        s0 = _floating_state(P, env)
+        s0 = dataclasses.replace(s0, quat_be=quat_from_euler(jnp.asarray(roll), jnp.asarray(0.0), jnp.asarray(0.3)))
+        tr = rollout(P, env, s0, WaterExitController(), exit_inputs(P, CFG), 8.0)
+        assert int(tr.status) == 0
+        m = water_exit_metrics(P, env, tr.time, tr.state, tr.controls, tr.final_state)
+        R = np.asarray(R_from_quat(tr.final_state.quat_be))
+        side = np.asarray(tr.ctrl_states.side)
+        tilt = np.asarray(tr.controls.wing_angle_rad)[:, :2]
+        out[roll] = (m, R, side, tilt)
+    for roll, belly_x in ((0.0, -1.0), (np.pi, 1.0)):
+        m, R, side, tilt = out[roll]
+        assert m["t_vertical_flight_s"] is not None and m["t_vertical_flight_s"] < 4.0
+        assert m["final_nose_up_deg"] > 80.0 and m["final_cg_height_m"] > 1.5
+        assert R[0, 2] == pytest.approx(belly_x, abs=0.05)  # the belly's direction (heading 0, or pi)
+        assert np.all(side == (1.0 if roll == 0.0 else -1.0))
+        assert np.sign(tilt[5:20]).tolist() == [[np.sign(belly_x) * -1.0] * 2] * 15  # W1, W2 tilted for the rotors to point up
+
+
+def test_water_exit_keeps_its_wings_level_with_differential_thrust():
+    """While lifting out (phase 0) a bank (the +y_b wing high) takes throttle off the rotor on
+    that wing and adds it on the other, whichever way up the vehicle floats."""
+    from zspuffin.control.flight import WaterExitController, exit_inputs
+    from zspuffin.core.frames import quat_from_euler
+    from zspuffin.core.types import complete_state
+
+    c, inp = WaterExitController(), exit_inputs(P, CFG)
+    call = jax.jit(lambda s: c(inp, c.init(inp, s), 1.0, s)[1].throttle)
+    hub_y = np.asarray(ALLOC.hub_y)
+    for roll0 in (0.0, np.pi):
+        level = np.asarray(call(complete_state(P, make_state(euler_zxy=(roll0, 0.0, 0.0)))))
+        assert level[0] == pytest.approx(level[1], abs=1e-12)
+        for bank in (0.1, -0.1):  # rotation about x_b that lifts the +y_b wing by sin(0.1) (mirrored on its back)
+            s = complete_state(P, make_state(euler_zxy=(roll0, 0.0, 0.0)))
+            s = dataclasses.replace(s, quat_be=quat_from_euler(jnp.asarray(roll0 + (bank if roll0 == 0.0 else -bank)),
+                                                               jnp.asarray(0.0), jnp.asarray(0.0)))
+            thr = np.asarray(call(s))
+            high = hub_y > 0  # the +y_b wing
+            assert (thr[high][0] - thr[~high][0]) * np.sign(bank) < -0.01
+
+
 def test_hover_level_hover_transitions_lose_under_2_m_and_end_in_stable_hover():
     from zspuffin.control.flight import TRANSITION_PHASES, TransitionController, transition_inputs
     from zspuffin.core.frames import euler_from_quat

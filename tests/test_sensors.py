@@ -512,3 +512,10 @@ def test_water_exit_on_the_sensed_state_completes_into_hover():
     est = np.asarray(r.ctrl_states.estimate.position_e)[:, 2]
     z = np.asarray(r.states.position_e)[:, 2]
     assert np.abs(est - z).max() < 0.5  # the height estimate follows the exit and the climb
+    # determinism: the same sensor seed again is the same run to the last bit; another seed is another run
+    again = run_scenario("water-exit", overrides=["sim.state=sensed"])
+    other = run_scenario("water-exit", overrides=["sim.state=sensed", "sim.sensor_seed=1"])
+    leaves = lambda run: jax.tree.leaves((run.states, run.controls, run.ctrl_states))
+    for x, y in zip(leaves(r), leaves(again), strict=True):
+        assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+    assert not np.array_equal(np.asarray(r.states.position_e), np.asarray(other.states.position_e))

@@ -282,3 +282,44 @@ def test_a_lost_water_exit_cuts_the_rotors_and_begins_again():
     assert log[-1]["reason"] == "water exit lost: rotors off, retried"
     cs, u = at(80.0)
     assert int(cs.retries) == 0 and int(cs.exit.phase) == 1
+
+
+def test_vertical_flight_is_judged_on_the_thrust_axis_hover_control_asks_for():
+    """Holding its point in a wind the hover loop leans the vehicle into it (14-17 deg in 5 m/s):
+    the water exit's vertical flight is the nose within the tolerance of the thrust axis the loop
+    asks for. The nose 70 deg up counts with that axis asked for, and not with the vertical asked for."""
+    import jax.numpy as jnp
+
+    from zspuffin.control.supervisor import WATER_EXIT, plan_inputs
+    from zspuffin.core.types import complete_state, make_state, replace
+
+    p, cfg = load_vehicle(), load_flight_config()
+    inputs = plan_inputs(exit_inputs(p, cfg), [("floating", 1.0), ("water-exit", 0.0), ("hover", 2.0)])
+    sup = Supervisor()
+    call = jax.jit(lambda cs, t, s: sup(inputs, cs, t, s))
+    up = np.radians(70.0)
+    s = complete_state(p, make_state((0.0, 0.0, 3.0), (0.0, -up, 0.0)))
+    for asked, counts in (((np.cos(up), 0.0, np.sin(up)), True), ((0.0, 0.0, 1.0), False)):
+        cs = sup.init(inputs, s)
+        cs = replace(cs, step=jnp.asarray(1, jnp.int32), mode=jnp.asarray(WATER_EXIT, jnp.int32),
+                     exit=replace(cs.exit, phase=jnp.asarray(1, jnp.int32),
+                                  hover=replace(cs.exit.hover, thrust_axis=jnp.asarray(asked))))
+        out, _ = call(cs, 20.0, s)
+        assert (float(out.t_vertical) == 20.0) == counts and np.isnan(float(out.t_vertical)) != counts
+
+
+def test_every_shipped_scenario_reruns_bit_for_bit_in_float32():
+    """Determinism in float32: each default scenario of ``zspuffin reproduce`` run twice (0.5 s, the
+    shared rollout of the float32 test above) gives the same states, commands and controller states
+    to the last bit."""
+    from zspuffin.app import reproduce as rp
+    from zspuffin.scenarios import shared_template
+
+    for name in rp.default_scenarios():
+        a, b = (run_scenario(name, duration=0.5, overrides=["sim.precision=float32"], shared=shared_template)
+                for _ in range(2))
+        assert a.status == b.status == 0, name
+        leaves = lambda r: jax.tree.leaves((r.time, r.states, r.controls, r.ctrl_states))
+        assert np.asarray(a.states.position_e).dtype == np.float32
+        for x, y in zip(leaves(a), leaves(b), strict=True):
+            assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True), name

@@ -56,6 +56,10 @@ def seed_direction_deg(seed: int) -> float:
     return float(np.random.default_rng([seed, 0x77]).uniform(0.0, 360.0))
 
 
+_FINAL_KEYS = ("final_nose_up_deg", "final_thrust_axis_up_deg", "final_speed_mps", "final_rate_radps",
+               "final_cg_height_m")  # how each run ended (the JSON's runs)
+
+
 def _last_mode(r: RunResult) -> str | None:
     log = r.metrics.get("mode_log")
     return log[-1]["to"] if log else None
@@ -72,7 +76,8 @@ def _outcome(r: RunResult) -> tuple[bool, str | None]:
         if m.get("final_mode") != "hover":
             return False, f"the plan was not completed: the run ended in {m.get('final_mode')}"
         if not ends_in_stable_hover(m):
-            return False, (f"not in stable hover at the end: nose {m['final_nose_up_deg']:.1f} deg up, speed "
+            return False, (f"not in stable hover at the end: nose {m['final_nose_up_deg']:.1f} deg up (asked "
+                           f"{m.get('final_thrust_axis_up_deg', 90.0):.1f}), speed "
                            f"{m['final_speed_mps']:.2f} m/s, rates {m['final_rate_radps']:.2f} rad/s, "
                            f"height {m['final_cg_height_m']:.2f} m")
         return False, "the plan's steps were not entered in order"
@@ -113,7 +118,8 @@ def run_campaign(scenario: str, seeds: int, *, first_seed: int = 0, wind: float 
         for phase, v in times.items():
             phase_times.setdefault(phase, []).append(float(v))
         run = {"seed": k, "success": ok, "status": status_message(r.status), "last_phase": _last_mode(r),
-               "wind_direction_deg": direction if wind > 0 else None, "phase_times_s": times}
+               "wind_direction_deg": direction if wind > 0 else None, "phase_times_s": times,
+               "final": {key: r.metrics[key] for key in _FINAL_KEYS if key in r.metrics}}
         if not ok:
             run["cause"] = cause
             failures.append({"seed": k, "phase": _last_mode(r), "cause": cause, **(

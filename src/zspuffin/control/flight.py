@@ -96,7 +96,8 @@ LEVEL_FIELDS = {
     "max_deflection": ("rad", ()),
 }
 EXIT_FIELDS = {"tilt": ("rad", ()), "throttle": ("-", ()), "ramp_time": ("s", ()), "handover_pitch": ("rad", ()),
-               "pitch_time": ("s", ()), "climb": ("m", ()), "rate_gain": ("rad s", ())}
+               "pitch_time": ("s", ()), "climb": ("m", ()), "rate_gain": ("rad s", ()), "roll_gain": ("1/rad", ()),
+               "roll_rate_gain": ("s/rad", ())}
 
 
 def load_flight_config(path: str | Path | None = None) -> FlightConfig:
@@ -319,6 +320,7 @@ class HoverState:
     vel_int: jnp.ndarray  # (3,) m/s^2, velocity-loop integrator
     rate_int: jnp.ndarray  # (3,) rad/s^2, rate-loop integrator
     scale: jnp.ndarray  # moment scaling the last allocation needed (1: feasible)
+    thrust_axis: jnp.ndarray  # (3,) -, inertial, the thrust direction the last call asked for (vertical before any)
 
 
 def _setpoint(inp: HoverInputs, t):
@@ -347,7 +349,7 @@ class HoverController:
 
     def init(self, inputs: HoverInputs, state):
         z = jnp.zeros((3,), state.velocity_b.dtype)
-        return HoverState(z, z, jnp.ones((), state.velocity_b.dtype))
+        return HoverState(z, z, jnp.ones((), state.velocity_b.dtype), z.at[2].set(1.0))
 
     def __call__(self, inputs: HoverInputs, cs: HoverState, t, state):
         g, dt = inputs.gains, self.dt
@@ -388,7 +390,7 @@ class HoverController:
         t_rot, tilt, scale = allocate(inputs.allocation, thrust, R_T.T @ moment, base)
         duty = throttle_for(inputs.allocation, t_rot)
         wings = jnp.concatenate([tilt, jnp.full((1,), self.elevator, om.dtype)])
-        return HoverState(vel_int, rate_int, scale), Controls(wing_angle_rad=wings, throttle=duty)
+        return HoverState(vel_int, rate_int, scale, x_d), Controls(wing_angle_rad=wings, throttle=duty)
 
 
 # --------------------------------------------------------------------------- level flight
@@ -527,6 +529,7 @@ class ExitInputs:
     pitch_time: jnp.ndarray  # s, duration of the pitch-up ramp to the tail-sitter attitude
     climb: jnp.ndarray  # m, hover set-point above the hand-over point
     rate_gain: jnp.ndarray  # rad per rad/s, tilt taken off per unit of excess pitch rate
+    roll_gains: jnp.ndarray  # (2,): differential throttle per rad of bank (1/rad) and per rad/s of its rate (s/rad)
 
 
 def exit_inputs(p: VehicleParams, cfg: FlightConfig, heading: float = 0.0) -> ExitInputs:
@@ -535,7 +538,7 @@ def exit_inputs(p: VehicleParams, cfg: FlightConfig, heading: float = 0.0) -> Ex
     e = cfg.water_exit
     hover = hover_inputs(p, cfg, [0.0], [[0.0, 0.0, 0.0]], heading)
     return ExitInputs(hover, f(e["tilt"]), f(e["throttle"]), f(e["ramp_time"]), f(e["handover_pitch"]),
-                      f(e["pitch_time"]), f(e["climb"]), f(e["rate_gain"]))
+                      f(e["pitch_time"]), f(e["climb"]), f(e["rate_gain"]), f([e["roll_gain"], e["roll_rate_gain"]]))
 
 
 @pytree
@@ -545,6 +548,18 @@ class ExitState:
     t_handover: jnp.ndarray  # s (NaN before)
     target: jnp.ndarray  # (3,) m, hover set-point (set at the hand-over)
     hover: HoverState
+    side: jnp.ndarray  # +1: floating belly-down, -1: on its back (the exit mirrored); latched when the ramp starts
+
+
+# a vehicle floats on its back when its belly axis points more than this far down (cosine); both
+# floats are stable for the Puffin (wings and fuselage about as buoyant above the CG as below)
+INVERTED_BELLY_COS = -0.5
+
+
+def floating_side(state):
+    """+1 for a vehicle belly-down (or in any attitude not clearly on its back), -1 on its back."""
+    R = R_from_quat(state.quat_be)
+    return jnp.where(R[2, 2] < INVERTED_BELLY_COS, -1.0, 1.0).astype(state.velocity_b.dtype)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -555,6 +570,13 @@ class WaterExitController:
     throttle ramps up; the thrust line, ahead of the CG, pitches the vehicle nose-up as it
     lifts out, and the tilt comes down as the nose rises so that the rotors keep pointing up. Phase 1, latched once the nose-up pitch passes ``handover_pitch``: the hover
     controller (tail-sitter attitude) holds the point ``climb`` above where it took over.
+
+    A vehicle floating on its back (waves can capsize it, and it floats as stably that way) exits
+    mirrored: the tilts the other way (rotors towards the body's -z, which then points up), the
+    same nose-up pitch; it ends hovering with its belly the other way, so its hover heading is the
+    inputs' plus pi. Which way is decided when the throttle ramp starts (``side`` in the state).
+    In phase 0 differential thrust keeps the wings level (``roll_gains``): waves and gusts bank
+    a vehicle that lifts out on its rotors alone.
     """
     dt: float = 0.01
 
@@ -565,18 +587,21 @@ class WaterExitController:
         dt = state.velocity_b.dtype
         hover = HoverController(self.dt).init(inputs.hover, state)
         return ExitState(jnp.zeros((), jnp.int32), jnp.zeros((), dt), jnp.full((), jnp.nan, dt),
-                         state.position_e, hover)
+                         state.position_e, hover, floating_side(state))
 
     def __call__(self, inputs: ExitInputs, cs: ExitState, t, state):
         R = R_from_quat(state.quat_be)
         nose_up = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
-        # nose-up pitch rate: rotation about -y_b (positive q turns the nose down, z up)
-        q_up = -state.omega_b[1]
+        # which way up it floats, until the throttle ramp starts (then latched)
+        side = jnp.where((cs.phase == 0) & (t <= cs.t_start), floating_side(state), cs.side)
+        # nose-up pitch rate: rotation about -y_b belly-down (positive q turns the nose down, z up), +y_b on its back
+        q_up = -side * state.omega_b[1]
         switch = (cs.phase == 0) & (nose_up > inputs.handover_pitch)
         phase = jnp.where(switch, 1, cs.phase)
         target = jnp.where(switch, state.position_e + jnp.stack([0.0, 0.0, 1.0]) * inputs.climb, cs.target)
         t_hand = jnp.where(switch, t, cs.t_handover)
-        hover_in = dataclasses.replace(inputs.hover, times=inputs.hover.times[:1], positions=target[None, :])
+        hover_in = dataclasses.replace(inputs.hover, times=inputs.hover.times[:1], positions=target[None, :],
+                                       heading=inputs.hover.heading + jnp.where(side < 0, jnp.pi, 0.0))
         hs_new, u_hover = HoverController(self.dt)(hover_in, cs.hover, t, state)
         hs = jax_tree_where(phase == 1, hs_new, cs.hover)
         # phase 0: the rotors point up (tilt = pi/2 - nose-up pitch, at most the extreme tilt) and
@@ -586,12 +611,17 @@ class WaterExitController:
         ramp = jnp.clip((t - cs.t_start) / inputs.ramp_time, 0.0, 1.0)
         to_go = jnp.clip((0.5 * jnp.pi - nose_up) / (0.5 * jnp.pi), 0.0, 1.0)
         q_ref = (0.5 * jnp.pi / inputs.pitch_time) * jnp.minimum(1.0, 2.0 * to_go)
-        tilt = jnp.clip(0.5 * jnp.pi - nose_up - inputs.rate_gain * (q_up - q_ref), -0.6, inputs.tilt)
-        n = state.rotor_speed.shape[0]
-        u_exit = Controls(wing_angle_rad=jnp.stack([tilt, tilt, jnp.zeros_like(tilt)]),
-                          throttle=jnp.full((n,), 1.0, inputs.tilt.dtype) * (inputs.throttle * ramp))
+        tilt = side * jnp.clip(0.5 * jnp.pi - nose_up - inputs.rate_gain * (q_up - q_ref), -0.6, inputs.tilt)
+        # the wings kept level by differential thrust (the thrust points up, the rotors at +-y_b): the
+        # bank is the wing axis' height, y_b . e_z, whose rate is w_x (z_b . e_z) - w_z (x_b . e_z)
+        bank = R[2, 1]
+        bank_rate = state.omega_b[0] * R[2, 2] - state.omega_b[2] * R[2, 0]
+        differential = -(inputs.roll_gains[0] * bank + inputs.roll_gains[1] * bank_rate)
+        side_of = jnp.sign(inputs.hover.allocation.hub_y)  # +1 for the rotor on the +y_b wing
+        throttle = jnp.clip(inputs.throttle + differential * side_of, 0.0, 1.0) * ramp
+        u_exit = Controls(wing_angle_rad=jnp.stack([tilt, tilt, jnp.zeros_like(tilt)]), throttle=throttle)
         u = jax_tree_where(phase == 1, u_hover, u_exit)
-        return ExitState(phase, cs.t_start, t_hand, target, hs), u
+        return ExitState(phase, cs.t_start, t_hand, target, hs, side), u
 
 
 def jax_tree_where(cond, a, b):

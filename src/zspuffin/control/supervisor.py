@@ -6,9 +6,11 @@ sequence of steps, each a mode with a planned time (s) and, for hover, a positio
 It moves on to the next step when the current one is done and its planned time is over:
 
     floating           done at once (waits its planned time)
-    water-exit         done when vertical flight has been held ``vertical_hold`` s (a lost exit,
+    water-exit         done when vertical flight (the nose on the thrust axis hover control asks
+                       for: vertical in calm air, leaning into a wind) has been held ``vertical_hold`` s (a lost exit,
                        the nose back below ``exit_retry_pitch`` near the surface after the
-                       hand-over, begins again: rotors off for ``exit_retry_wait`` s, logged)
+                       hand-over, begins again: rotors off for ``exit_retry_wait`` s, logged;
+                       from its back the vehicle exits mirrored, and hovers turned by pi)
     hover              done at once (its set-point: the step's position, NaN: where it began)
     transition         from hover: done when level flight is reached (pitch-over);
                        from level flight: done when hovering again (pitch-up)
@@ -91,7 +93,7 @@ class SupervisorInputs:
     plan_length: jnp.ndarray  # int, steps in the plan: the arrays' rows after these (padding) are never flown
     descent_rate: jnp.ndarray  # m/s, sink rate of the landing set-point
     touch_height: jnp.ndarray  # m, CG height at which the rotors are cut
-    vertical_tolerance: jnp.ndarray  # rad, nose-up pitch within this of vertical counts as vertical flight
+    vertical_tolerance: jnp.ndarray  # rad, the nose within this of the thrust axis hover control asks for (vertical in calm air) counts as vertical flight
     vertical_rate: jnp.ndarray  # rad/s, ... with body rates below this
     vertical_hold: jnp.ndarray  # s, ... held this long
     abort_height: jnp.ndarray  # m, level flight with the CG below this height is aborted: the pitch-up back to hover begins
@@ -216,7 +218,7 @@ class SupervisorState:
     t_vertical: jnp.ndarray  # s, since when the vehicle has been in vertical flight (NaN: not)
     cut: jnp.ndarray  # bool, rotors cut during water entry
     target: jnp.ndarray  # (3,) m, hover set-point
-    heading: jnp.ndarray  # rad, yaw of the nose when the water exit began (hover keeps it); the plan's before
+    heading: jnp.ndarray  # rad, yaw of the nose when the water exit began (hover keeps it, plus pi after an exit from the back); the plan's before
     exit: ExitState
     hover: HoverState
     retries: jnp.ndarray  # int, water exits lost and begun again
@@ -257,8 +259,10 @@ class Supervisor:
         tc, vc, cc = self._subs()
         R = R_from_quat(state.quat_be)
         nose_up = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
-        vertical = ((jnp.abs(nose_up - 0.5 * jnp.pi) < inputs.vertical_tolerance)
-                    & (jnp.linalg.norm(state.omega_b) < inputs.vertical_rate))
+        # vertical flight: the nose within the tolerance of the thrust axis hover control asks for
+        # (vertical in calm air; leaning into a wind, which it must to hold its point) and the rates low
+        off_axis = jnp.arccos(jnp.clip(jnp.dot(R[:, 0], cs.exit.hover.thrust_axis), -1.0, 1.0))
+        vertical = (off_axis < inputs.vertical_tolerance) & (jnp.linalg.norm(state.omega_b) < inputs.vertical_rate)
         t_vert = jnp.where(vertical, jnp.where(jnp.isnan(cs.t_vertical), t, cs.t_vertical), jnp.nan)
         z = state.position_e[2]
         k, mode = cs.step, cs.mode
@@ -319,7 +323,10 @@ class Supervisor:
             hover_state = jax_tree_where(entering(HOVER) & (mode == TRANSITION), cs.transition.hover, hover_state)
         sink = jnp.where(new_mode == WATER_ENTRY, inputs.descent_rate * (t - t_mode), 0.0)
         sp = target - jnp.stack([0.0, 0.0, 1.0]) * sink
-        hover_in = dataclasses.replace(exit_in.hover, times=exit_in.hover.times[:1], positions=sp[None, :])
+        # after an exit from the back, the belly faces the other way: the heading held from then is turned by pi
+        flown = exit_in.hover.heading + jnp.where(es.side < 0, jnp.pi, 0.0)
+        hover_in = dataclasses.replace(exit_in.hover, times=exit_in.hover.times[:1], positions=sp[None, :],
+                                       heading=flown)
         hs_new, u_hover = HoverController(self.dt)(hover_in, hover_state, t, state)
         flying = (new_mode == HOVER) | ((new_mode == WATER_ENTRY) & ~cut)
         hs = jax_tree_where(flying, hs_new, hover_state)
@@ -339,8 +346,8 @@ class Supervisor:
             # heading the hover before them held (the plan's, or the vehicle's since a water exit)
             after_level = (new_mode == TRANSITION) & (inputs.plan_modes[jnp.maximum(k_new - 1, 0)] == LEVEL)
             tr_in = dataclasses.replace(inputs.transition,
-                                        hover=dataclasses.replace(inputs.transition.hover, heading=heading),
-                                        level=dataclasses.replace(inputs.transition.level, heading=heading),
+                                        hover=dataclasses.replace(inputs.transition.hover, heading=flown),
+                                        level=dataclasses.replace(inputs.transition.level, heading=flown),
                                         start=jnp.full_like(t, jnp.inf),
                                         back_start=jnp.where(after_level, t - 1.0, jnp.inf))
             ts_new, u_tr = tc(tr_in, ts, t, state)
