@@ -1,5 +1,7 @@
 """The calibration tool recovers a parameter from figures the model itself produced."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -65,6 +67,16 @@ def test_broken_targets_files_are_clear_errors(tmp_path, capsys):
     bad.write_text(TARGETS.format(speed=1.0).replace("value = 4.0, unit", "value = 1e-12, unit"))
     with pytest.raises(VehicleFileError, match=r"targets.vectored.duration: must be >= 0.01"):
         load_targets(bad)
+    # a measured figure so small that relative residuals overflow the fit (it printed SciPy's
+    # overflow warnings and a traceback): one line, exit 2, nothing written, no warning
+    bad.write_text(TARGETS.format(speed=1e-300))
+    out = tmp_path / "never.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert main(["calibrate", "--targets", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "targets.vectored.measured: 1e-300 is below 1e-09" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("path,needle", [
@@ -143,3 +155,18 @@ def test_shipped_vehicle_reproduces_its_calibration_record_and_misses_only_at_a_
         assert abs(got / t.value - 1) < 0.05 or on_bound, (t.name, got, t.value)
 
 
+
+
+def test_a_parameter_the_figures_do_not_fix_has_an_infinite_standard_error():
+    """J's null space: a column of zeros (no target depends on the parameter), or two columns that
+    move the residuals alike, leaves those parameters unfixed; the pseudo-inverse would give them a
+    standard error of 0. Closed form for the fixed one: s / |J column|."""
+    from zspuffin.app.calibrate import FIGURE_RELATIVE_SD, identifiability
+
+    one = identifiability(np.array([[2.0, 0.0], [0.0, 0.0]]), ["fixed", "free"])
+    assert one["standard_error"]["free"] == np.inf and one["condition_number"] == np.inf
+    assert one["standard_error"]["fixed"] == pytest.approx(FIGURE_RELATIVE_SD / 2.0)
+    alike = identifiability(np.array([[1.0, 1.0], [2.0, 2.0]]), ["a", "b"])
+    assert alike["standard_error"] == {"a": np.inf, "b": np.inf}
+    fine = identifiability(np.array([[1.0, 0.5], [0.0, 2.0]]), ["a", "b"])
+    assert all(np.isfinite(v) for v in fine["standard_error"].values())

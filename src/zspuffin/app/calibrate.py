@@ -38,6 +38,11 @@ MAX_PARAMETERS = 3
 CONTROL_STEP_S = 0.01  # s, the scenarios' controller period: the shortest duration a target can run
 
 
+# smallest measured figure (in its SI unit) a relative residual can be taken against: a model value
+# of up to the files' largest (1e9) then misses it by at most 1e18, whose square the fit can sum
+MIN_MEASURED = 1e-9
+
+
 class CalibrationFileError(VehicleFileError):
     """A broken targets file; the message names the file, the field and the reason."""
 
@@ -86,6 +91,9 @@ def _targets_from_dict(raw, file):
         entry = sec.table.get("measured")
         unit = entry.get("unit", "-") if isinstance(entry, dict) else "-"
         value = float(sec.param("measured", unit, minimum=0.0, exclusive_min=True))
+        if value < MIN_MEASURED:  # the residuals are relative: (model - measured) / measured
+            sec.fail(sec._field("measured"), f"{value!r} is below {MIN_MEASURED:g}: the fit's residuals are "
+                     "relative to the measured value, and against one this small they overflow")
         duration = float(sec.param("duration", "s", minimum=CONTROL_STEP_S)) if "duration" in sec.table else None
         sec.done()
         source = entry.get("source", "-") if isinstance(entry, dict) else "-"
@@ -169,8 +177,13 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
         r = (model_values(targets, params, x, vehicle, file, failures) - measured) / measured
         return np.where(np.isfinite(r), r, 10.0)  # a failed run counts as a large miss
 
-    sol = least_squares(residual, x0, bounds=([p.lower for p in params], [p.upper for p in params]),
-                        diff_step=0.05, max_nfev=max_evals, xtol=1e-4, ftol=1e-6)
+    try:  # (no floating-point warnings beside the one message: a fit that overflows is that message)
+        with np.errstate(all="ignore"):
+            sol = least_squares(residual, x0, bounds=([p.lower for p in params], [p.upper for p in params]),
+                                diff_step=0.05, max_nfev=max_evals, xtol=1e-4, ftol=1e-6)
+    except ValueError as e:
+        raise CalibrationError(f"the fit failed from the start values {dict(zip((p.name for p in params), x0))}: "
+                               f"{e}; nothing was written") from None
     failures.clear()
     final = model_values(targets, params, sol.x, vehicle, file, failures)
     failed = [t.name for t, m in zip(targets, final) if not np.isfinite(m)]
@@ -208,10 +221,14 @@ def identifiability(jac, names) -> dict:
     Jacobian's condition number: a large one, or a correlation near +-1, means the figures do not
     fix the parameters separately."""
     J = np.atleast_2d(np.asarray(jac, float))
-    sv = np.linalg.svd(J, compute_uv=False)
+    _, sv, vt = np.linalg.svd(J)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     cov = FIGURE_RELATIVE_SD**2 * np.linalg.pinv(J.T @ J)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    # a parameter with a share in a direction the residuals do not change along (J's null space)
+    # is not fixed by the figures: its standard error is infinite (the pseudo-inverse says 0)
+    rank = int(np.sum(sv > max(J.shape) * np.finfo(float).eps * (sv[0] if sv.size else 0.0)))
+    se = np.where(np.any(np.abs(vt[rank:]) > 1e-8, axis=0), np.inf, se)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
     return {"figure_relative_sd": FIGURE_RELATIVE_SD, "condition_number": cond,

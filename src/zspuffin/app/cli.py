@@ -424,8 +424,9 @@ def _calibrate(args) -> int:
         print(f"zspuffin: error: cannot write {e.filename or out}: {e.strerror or e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for name, p in report["parameters"].items():
-        print(f"  {name} ({p['path']}): {p['start']:.4g} -> {p['fitted']:.4g} +- {p['standard_error']:.2g}   "
-              f"bounds {p['bounds']}")
+        se = p["standard_error"]
+        spread = f"+- {se:.2g}" if math.isfinite(se) else "(not fixed by the figures)"
+        print(f"  {name} ({p['path']}): {p['start']:.4g} -> {p['fitted']:.4g} {spread}   bounds {p['bounds']}")
     for name, t in report["targets"].items():
         print(f"  {name}: measured {t['measured']:.4g}, model {t['model']:.4g} ({t['residual']:+.2%})  "
               f"[{t['scenario']} {t['metric']}]")
