@@ -260,6 +260,63 @@ def test_water_exit_keeps_its_wings_level_with_differential_thrust():
             assert (thr[high][0] - thr[~high][0]) * np.sign(bank) < -0.01
 
 
+def test_the_pitch_up_hands_over_to_hover_leaning_into_a_wind_after_its_wait():
+    """The pitch-up back to hover hands over once the nose is within 0.2 rad of vertical below
+    hover_speed, or, level_wait after its speed ramp, at any speed with the nose within the hover
+    loop's largest lean (max_tilt, 0.5 rad) of vertical: holding a point in a wind takes a lean
+    into it, and in gusts over waves (wind campaign seed 96) the pitch-up had hung on nose-up at
+    65-75 deg for 26 s. One controller call at the wait's end, 4 m/s, the nose 70 deg up: hover;
+    55 deg up (beyond the lean): not yet; 70 deg up before the wait's end: not yet."""
+    from zspuffin.control.flight import HOVER_AGAIN, PITCH_UP, TransitionController, transition_inputs
+    from zspuffin.core.types import complete_state
+
+    inp = transition_inputs(P, CFG, 24.0, 30.0, start=1.0, pitch_time=4.0, back_start=10.0, back_time=8.0)
+    c = TransitionController()
+    wait = float(inp.back_time + inp.level_wait)
+
+    @jax.jit
+    def phase_after(nose_deg, since):
+        up = jnp.radians(nose_deg)
+        s = complete_state(P, make_state((0.0, 0.0, 30.0), (0.0, -up, 0.0), velocity_b=(4.0 * jnp.sin(up), 0.0,
+                                                                                          4.0 * jnp.cos(up))))
+        cs = dataclasses.replace(c.init(inp, s), phase=jnp.asarray(PITCH_UP, jnp.int32), t_phase=jnp.asarray(20.0))
+        return c(inp, cs, 20.0 + since, s)[0].phase
+
+    assert int(phase_after(70.0, wait)) == HOVER_AGAIN
+    assert int(phase_after(55.0, wait)) == PITCH_UP
+    assert int(phase_after(70.0, wait - 1.0)) == PITCH_UP
+
+
+def test_level_flight_flies_the_airspeed_through_the_wind_it_is_told():
+    """The level loops fly the speed through the air they know (``LevelInputs.wind_e``; zero: the
+    ground speed, as without an estimator). 24 m/s over the ground in a 5 m/s tail wind is 19 m/s
+    through the air: the throttle rises above the trim's; the same in a head wind (29 m/s) falls.
+    The supervisor and the transition hand the wind down to the level loops (``with_wind``), which
+    is how ``Sensed`` tells them its estimate."""
+    from zspuffin.control.flight import LevelController, TransitionController, airspeed, transition_inputs
+    from zspuffin.control.supervisor import Supervisor, plan_inputs
+    from zspuffin.control.flight import exit_inputs
+    from zspuffin.core.types import complete_state
+
+    inp = transition_inputs(P, CFG, 24.0, 30.0, start=1.0, pitch_time=4.0, back_start=10.0, back_time=8.0)
+    lv = inp.level
+    trim = float(lv.trim_aoa)
+    from zspuffin.core.frames import R_from_quat
+
+    s = complete_state(P, make_state((0.0, 0.0, 30.0), (0.0, -trim, 0.0)))
+    s = dataclasses.replace(s, velocity_b=R_from_quat(s.quat_be).T @ jnp.asarray([24.0, 0.0, 0.0]))  # level, 24 m/s
+    c = LevelController()
+    call = jax.jit(lambda w: c(LevelController.with_wind(lv, w), c.init(lv, s), 0.0, s)[1].throttle)
+    calm, tail, head = (np.asarray(call(jnp.asarray(w))) for w in ((0.0, 0.0, 0.0), (5.0, 0.0, 0.0), (-5.0, 0.0, 0.0)))
+    assert float(airspeed(LevelController.with_wind(lv, jnp.asarray([5.0, 0.0, 0.0])), s)) == pytest.approx(19.0, abs=1e-9)
+    assert np.all(tail > calm + 0.2) and np.all(head < calm - 0.2)
+    w = jnp.asarray([1.0, -2.0, 0.0])
+    assert np.array_equal(np.asarray(TransitionController.with_wind(inp, w).level.wind_e), np.asarray(w))
+    sup_in = plan_inputs(exit_inputs(P, CFG), [("hover", 1.0), ("transition", 0.0), ("level-flight", 1.0),
+                                               ("transition", 0.0), ("hover", 1.0)], transition=inp)
+    assert np.array_equal(np.asarray(Supervisor.with_wind(sup_in, w).transition.level.wind_e), np.asarray(w))
+
+
 def test_hover_level_hover_transitions_lose_under_2_m_and_end_in_stable_hover():
     from zspuffin.control.flight import TRANSITION_PHASES, TransitionController, transition_inputs
     from zspuffin.core.frames import euler_from_quat

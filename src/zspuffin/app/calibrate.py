@@ -181,6 +181,8 @@ def calibrate(targets_path=None, vehicle=None, out=None, max_evals: int = 40, st
         with np.errstate(all="ignore"):
             sol = least_squares(residual, x0, bounds=([p.lower for p in params], [p.upper for p in params]),
                                 diff_step=0.05, max_nfev=max_evals, xtol=1e-4, ftol=1e-6)
+    except VehicleFileError:  # (a broken targets or vehicle file found by a run: its own message)
+        raise
     except ValueError as e:
         raise CalibrationError(f"the fit failed from the start values {dict(zip((p.name for p in params), x0))}: "
                                f"{e}; nothing was written") from None

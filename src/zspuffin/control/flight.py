@@ -44,7 +44,7 @@ import numpy as np
 from ..analysis import trim as trim_mod
 from ..analysis.trim import settled_derivative_host
 from ..components.rotor import propeller, static_table
-from ..core.frames import R_from_quat, cross, euler_from_quat, matvec, quat_from_euler
+from ..core.frames import R_from_quat, cross, euler_from_quat, matTvec, matvec, quat_from_euler
 from ..core.types import Controls, VehicleParams, pytree
 from ..environment import make_environment
 from ..physics import state_derivative
@@ -412,6 +412,8 @@ class LevelInputs:
     speed: jnp.ndarray  # m/s, airspeed set-point
     altitude: jnp.ndarray  # m, altitude set-point
     heading: jnp.ndarray  # rad, course set-point (yaw of the nose)
+    wind_e: jnp.ndarray  # (3,) m/s, the wind the loops know (inertial): zero, so ground speed, unless an
+    # estimator supplies it (``Sensed`` hands its wind estimate to a controller with ``with_wind``)
 
 
 def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: float, heading: float = 0.0,
@@ -449,7 +451,7 @@ def level_inputs(p: VehicleParams, cfg: FlightConfig, speed: float, altitude: fl
              lv["heading_gain"], lv["max_bank"], lv["max_pitch_offset"]]
     return LevelInputs(f(x[0]), f(x[1]), f(trim_wings), f(speed), f(alloc), f(J), f(gains),
                        f(lv["attitude_gain"]), f(lv["rate_gain"]), f(lv["max_deflection"]), f(yaw_throttle), f(speed),
-                       f(altitude), f(heading))
+                       f(altitude), f(heading), f(np.zeros(3)))
 
 
 WING_RESPONSE_STEP = 1e-4  # rad, central-difference step of the steady wing-angle response
@@ -490,12 +492,17 @@ class LevelController:
     def init(self, inputs: LevelInputs, state):
         return LevelState(jnp.zeros((), state.velocity_b.dtype))
 
+    @staticmethod
+    def with_wind(inputs: LevelInputs, wind_e) -> LevelInputs:
+        """``inputs`` whose loops know the wind ``wind_e`` (3,) m/s (``Sensed`` hands its estimate over)."""
+        return dataclasses.replace(inputs, wind_e=jnp.asarray(wind_e, inputs.wind_e.dtype))
+
     def __call__(self, inp: LevelInputs, cs: LevelState, t, state):
         k = inp.gains
         R = R_from_quat(state.quat_be)
         om = state.omega_b
         v_e = matvec(R, state.velocity_b)
-        speed = jnp.linalg.norm(state.velocity_b)
+        speed = airspeed(inp, state, R)
         e_v = inp.speed - speed
         speed_int = jnp.clip(cs.speed_int + e_v * self.dt, -5.0, 5.0)
         throttle = jnp.clip(inp.trim_throttle + k[0] * e_v + k[1] * speed_int, 0.0, 1.0)
@@ -514,6 +521,12 @@ class LevelController:
         wings = inp.trim_wings + change
         throttles = jnp.clip(throttle + inp.yaw_throttle * moment[2], 0.0, 1.0)
         return LevelState(speed_int), Controls(wing_angle_rad=wings, throttle=throttles)
+
+
+def airspeed(inp: LevelInputs, state, R=None):
+    """|v_b - R^T wind| (m/s): the speed through the air the level loops know (``inp.wind_e``)."""
+    R = R_from_quat(state.quat_be) if R is None else R
+    return jnp.linalg.norm(state.velocity_b - matTvec(R, inp.wind_e))
 
 
 # --------------------------------------------------------------------------- water exit
@@ -767,15 +780,21 @@ class TransitionController:
     from the speed: a first-order observer (time constant ``observer_time``) estimates the
     vertical force other than the thrust from the measured vertical acceleration, m a_z - T sin(pitch)
     (as an accelerometer-based autopilot would), and the thrust makes up the rest. Once the nose
-    is within 0.2 rad of vertical and the speed below ``hover_speed`` (or, nose up, ``level_wait``
-    after the speed ramp whatever the speed: in a wind the speed over ground need not fall below
-    it), hover control takes over at the point reached (rate and velocity integrators carried on).
+    is within 0.2 rad of vertical and the speed below ``hover_speed`` (or, ``level_wait`` after the
+    speed ramp, whatever the speed with the nose within the hover loop's largest lean ``max_tilt``
+    of vertical: in a wind the speed over ground need not fall below it, and holding a point takes
+    a lean into it), hover control takes over at the point reached (rate and velocity integrators carried on).
     """
 
     dt: float = 0.01
 
     def check_ctrl_dt(self, ctrl_dt: float):
         HoverController(self.dt).check_ctrl_dt(ctrl_dt)
+
+    @staticmethod
+    def with_wind(inputs: TransitionInputs, wind_e) -> TransitionInputs:
+        """``inputs`` whose loops know the wind ``wind_e`` (3,) m/s (``Sensed`` hands its estimate over)."""
+        return dataclasses.replace(inputs, level=LevelController.with_wind(inputs.level, wind_e))
 
     def init(self, inputs: TransitionInputs, state):
         dt = state.velocity_b.dtype
@@ -799,7 +818,7 @@ class TransitionController:
         mass, grav = inputs.hover.mass, inputs.hover.gravity
         a_z = k[0] * e_z - k[1] * v_e[2] + k[2] * z_int
         nose_up = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
-        speed = jnp.linalg.norm(state.velocity_b)
+        speed = airspeed(inputs.level, state, R)  # (the wings' share, dynamic pressure: through the air)
         lv = inputs.level
         lift_share = jnp.clip((speed / lv.trim_speed) ** 2, 0.0, 1.0)  # share of the weight the wings carry
         # observer: vertical force other than the thrust (last step's thrust along body x)
@@ -848,18 +867,21 @@ class TransitionController:
 
     def __call__(self, inputs: TransitionInputs, cs: TransitionState, t, state):
         trim = inputs.level.trim_aoa
-        speed = jnp.linalg.norm(state.velocity_b)
         R = R_from_quat(state.quat_be)
+        speed = airspeed(inputs.level, state, R)  # through the air the loops know (ground speed without a wind estimate)
         nose_up = jnp.arcsin(jnp.clip(R[2, 0], -1.0, 1.0))
         v_z = matvec(R, state.velocity_b)[2]
         ph = cs.phase
         ramp_done = t - cs.t_phase >= inputs.pitch_time
         over_done = (ph == PITCH_OVER) & ramp_done & ((speed > 0.8 * inputs.level.trim_speed)
                                                       | (t - cs.t_phase >= inputs.pitch_time + inputs.level_wait))
-        # (or, nose up, level_wait after the speed ramp at any speed: in a wind the speed over ground need not
-        # fall below hover_speed, and the pitch-up has no authority across the path; the hover's position loop has)
-        up_done = (ph == PITCH_UP) & (nose_up > 0.5 * jnp.pi - 0.2) & (
-            (speed < inputs.hover_speed) | (t - cs.t_phase >= inputs.back_time + inputs.level_wait))
+        # (or, level_wait after the speed ramp, at any speed with the nose within the hover loop's largest
+        # lean of vertical: in a wind the speed over ground need not fall below hover_speed, holding a point
+        # takes a lean into it, and the pitch-up has no authority across the path; the hover's position loop has)
+        up_done = (ph == PITCH_UP) & (
+            ((nose_up > 0.5 * jnp.pi - 0.2) & (speed < inputs.hover_speed))
+            | ((nose_up > 0.5 * jnp.pi - inputs.hover.gains.max_tilt)
+               & (t - cs.t_phase >= inputs.back_time + inputs.level_wait)))
         nxt = jnp.where((ph == HOVER_PHASE) & (t >= inputs.start), PITCH_OVER,
                         jnp.where(over_done, LEVEL_PHASE,
                                   jnp.where((ph == LEVEL_PHASE) & (t >= inputs.back_start), PITCH_UP,

@@ -73,6 +73,12 @@ class EstimatorParams:
     initial_attitude: jax.Array  # rad
     initial_gyro_bias: jax.Array  # rad/s
     initial_accel_bias: jax.Array  # m/s^2
+    wind_random_walk: jax.Array  # m/s/sqrt(s), process noise of the horizontal wind
+    initial_wind: jax.Array  # m/s, per axis: the wind's spread at launch (estimated from zero)
+    airspeed_noise: jax.Array  # m/s, the pitot row
+    sideslip_noise: jax.Array  # rad, the synthetic zero-sideslip row (as a velocity: times the airspeed)
+    wind_min_airspeed: jax.Array  # m/s, the air rows are used above this pitot airspeed ...
+    wind_max_pitch: jax.Array  # rad, ... and the zero-sideslip row only with the nose within this of the horizontal
 
 
 @pytree
@@ -160,8 +166,9 @@ class EstimatorState:
     accel_bias: jax.Array  # (3,) m/s^2, accelerometer-bias estimate
     position_e: jax.Array  # (3,) m, CG
     velocity_e: jax.Array  # (3,) m/s, CG, inertial axes
-    covariance: jax.Array  # (15, 15), of the error state (position, velocity, attitude, gyro bias, accel bias)
+    covariance: jax.Array  # (17, 17), of the error state (position, velocity, attitude, gyro bias, accel bias, wind)
     gps_time: jax.Array  # s, time of the last GPS fix used (-inf: none)
+    wind_e: jax.Array  # (3,) m/s, wind estimate, inertial axes (horizontal: the third stays 0)
 
 
 # --------------------------------------------------------------------------- the sensors
@@ -292,12 +299,13 @@ def sensor_step(params: SensorParams, ss: SensorState, state: State, accel, env:
 
 
 # --------------------------------------------------------------------------- the estimator
-N_ERROR = 15  # error state: position, velocity, attitude (inertial axes), gyro bias, accelerometer bias
-N_ROWS = 10  # measurement rows per call: GPS position (3) and velocity (3), height (1), gravity direction (3)
-N_GATED = 6  # the GPS rows pass the innovation gate; the height row is not gated (a height estimate that the gate
+N_ERROR = 17  # error state: position, velocity, attitude (inertial axes), gyro bias, accelerometer bias, wind (x, y)
+N_ROWS = 12  # rows per call: GPS position (3) and velocity (3), airspeed and zero sideslip (2), height (1), gravity (3)
+N_GATED = 8  # the GPS and air rows pass the innovation gate; the height row is not gated (a height estimate that the gate
 # once refused would never be corrected again: seen over waves, where the depth row's error from the unknown surface
 # passed 5 sigma, the estimate drifted and was 200 m off after the exit), the gravity rows by the accelerometer's magnitude
 _P, _V, _TH, _BG, _BA = (slice(3 * i, 3 * i + 3) for i in range(5))
+_W = slice(15, 17)
 
 
 def estimator_init(params: SensorParams, state: State) -> EstimatorState:
@@ -308,9 +316,10 @@ def estimator_init(params: SensorParams, state: State) -> EstimatorState:
     zero3 = jnp.zeros_like(state.omega_b)
     sig = jnp.concatenate([jnp.broadcast_to(s, (3,)) for s in (ep.initial_position, ep.initial_velocity,
                                                                  ep.initial_attitude, ep.initial_gyro_bias,
-                                                                 ep.initial_accel_bias)]).astype(zero3.dtype)
+                                                                 ep.initial_accel_bias)]
+                          + [jnp.broadcast_to(ep.initial_wind, (2,))]).astype(zero3.dtype)
     return EstimatorState(state.quat_be, zero3, zero3, state.position_e, matvec(R, state.velocity_b),
-                          jnp.diag(sig * sig), jnp.asarray(-jnp.inf, zero3.dtype))
+                          jnp.diag(sig * sig), jnp.asarray(-jnp.inf, zero3.dtype), zero3)
 
 
 def _held_variance(sigma, rate, dt):
@@ -373,7 +382,8 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     F = F.at[_V, _BA].set(-R * dt)
     F = F.at[_TH, _BG].set(-R * dt)
     q_diag = jnp.concatenate([jnp.broadcast_to(s * s, (3,)) for s in (
-        zero, ep.accel_noise_density, ep.gyro_noise_density, ep.gyro_bias_walk, ep.accel_bias_walk)])
+        zero, ep.accel_noise_density, ep.gyro_noise_density, ep.gyro_bias_walk, ep.accel_bias_walk)]
+        + [jnp.broadcast_to(ep.wind_random_walk ** 2, (2,))])
     q_diag = q_diag.at[3:6].add(jnp.where(lost, 2 * ep.dead_reckoning_speed ** 2 / ep.dead_reckoning_tau, 0.0)
                                 * horizontal)
     P = F @ est.covariance @ F.T + jnp.diag(q_diag * dt)
@@ -404,11 +414,27 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     h_grav = jnp.zeros((3, N_ERROR), dtype).at[:, _TH].set(R.T @ skew(up_g)).at[:, _BA].set(eye3)
     r_grav = jnp.broadcast_to(_held_variance(ep.gravity_noise, params.accel_rate, dt), (3,))
 
-    y = jnp.concatenate([y_gps_p, y_gps_v, y_z[None], y_grav])
-    H = jnp.concatenate([h_gps_p, h_gps_v, h_z, h_grav])
-    r = jnp.concatenate([r_gps_p, r_gps_v, r_z[None], r_grav])
-    present = jnp.concatenate([jnp.broadcast_to(new_fix, (6,)), (wet | baro_dry)[None],
-                               jnp.broadcast_to(gravity_ok, (3,))]) & (dt > 0)
+    # the air: the pitot's airspeed along its axis a (the probe's own motion omega x r included) and, in
+    # wing-borne flight, zero sideslip at the CG (a fixed wing flies into the wind: EKF2's synthetic
+    # sideslip row), h = axis . (v - w); perturbed, axis -> axis + dtheta x axis: d h / d theta = axis x (v - w)
+    wind3 = jnp.concatenate([est.wind_e[:2], zero[None]])
+    v_air = vel - wind3
+    a_pitot, a_side = matvec(R, params.pitot_axis_b), R[:, 1]
+    probe = jnp.sum(params.pitot_axis_b * cross(omega, params.pitot_position_b))
+    y_air = jnp.stack([meas.airspeed - (jnp.dot(a_pitot, v_air) + probe), -jnp.dot(a_side, v_air)])
+    h_air = jnp.zeros((2, N_ERROR), dtype).at[:, _V].set(jnp.stack([a_pitot, a_side]))
+    h_air = h_air.at[:, _TH].set(jnp.stack([cross(a_pitot, v_air), cross(a_side, v_air)]))
+    h_air = h_air.at[:, _W].set(-jnp.stack([a_pitot[:2], a_side[:2]]))
+    flying = meas.airspeed_valid & (meas.airspeed > ep.wind_min_airspeed)
+    nose_level = jnp.abs(R[2, 0]) < jnp.sin(ep.wind_max_pitch)
+    r_air = jnp.stack([_held_variance(ep.airspeed_noise, params.pitot_rate, dt),
+                       (ep.sideslip_noise * jnp.maximum(meas.airspeed, ep.wind_min_airspeed)) ** 2])
+
+    y = jnp.concatenate([y_gps_p, y_gps_v, y_air, y_z[None], y_grav])
+    H = jnp.concatenate([h_gps_p, h_gps_v, h_air, h_z, h_grav])
+    r = jnp.concatenate([r_gps_p, r_gps_v, r_air, r_z[None], r_grav])
+    present = jnp.concatenate([jnp.broadcast_to(new_fix, (6,)), jnp.stack([flying, flying & nose_level]),
+                               (wet | baro_dry)[None], jnp.broadcast_to(gravity_ok, (3,))]) & (dt > 0)
 
     def fuse(i, carry):
         dx, P = carry
@@ -429,11 +455,12 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     dq = jnp.concatenate([jnp.ones((1,), dtype), 0.5 * dx[_TH]])
     q = quat_normalize(quat_mul(dq, q))
     gyro_bias, accel_bias = est.gyro_bias + dx[_BG], est.accel_bias + dx[_BA]
+    wind_e = wind3 + jnp.concatenate([dx[_W], zero[None]])
     vel = vel * (1 - decay)
     gps_time = jnp.where(new_fix, meas.gps_time, est.gps_time)
 
     R = R_from_quat(q)
-    new = EstimatorState(q, gyro_bias, accel_bias, pos, vel, P, gps_time)
+    new = EstimatorState(q, gyro_bias, accel_bias, pos, vel, P, gps_time, wind_e)
     estimate = replace(actuators, position_e=pos, quat_be=q, velocity_b=matTvec(R, vel),
                        omega_b=meas.gyro_b - gyro_bias)
     return new, estimate
@@ -509,7 +536,10 @@ class Sensed:
         est, estimate = estimate_state(inputs.sensors, cs.estimator, meas, inputs.env, jnp.where(started, dt, 0.0),
                                        state)
         seen = state if self.source == "true" else estimate
-        inner, controls = self.controller(inputs.inner, cs.inner, t, seen)
+        # a controller that can fly through the air (``with_wind``) is told the estimated wind on the estimate
+        told = getattr(self.controller, "with_wind", None)
+        inner_inputs = told(inputs.inner, est.wind_e) if told is not None and self.source == "sensed" else inputs.inner
+        inner, controls = self.controller(inner_inputs, cs.inner, t, seen)
         return SensedState(inner, ss, est, estimate, v_e, jnp.asarray(t, v_e.dtype)), controls
 
 
@@ -604,7 +634,13 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
                           ("initial_velocity", "initial_velocity", "m/s", "positive"),
                           ("initial_attitude", "initial_attitude", "rad", "positive"),
                           ("initial_gyro_bias", "initial_gyro_bias", "rad/s", "positive"),
-                          ("initial_accel_bias", "initial_accel_bias", "m/s^2", "positive")])
+                          ("initial_accel_bias", "initial_accel_bias", "m/s^2", "positive"),
+                          ("wind_random_walk", "wind_random_walk", "m/s/sqrt(s)", "positive"),
+                          ("initial_wind", "initial_wind", "m/s", "positive"),
+                          ("airspeed_noise", "airspeed_noise", "m/s", "positive"),
+                          ("sideslip_noise", "sideslip_noise", "rad", "positive"),
+                          ("wind_min_airspeed", "wind_min_airspeed", "m/s", "positive"),
+                          ("wind_max_pitch", "wind_max_pitch", "rad", "positive")])
     top.done()
     a = lambda x: jnp.asarray(x, dtype)
     est = EstimatorParams(**{k: a(v) for k, v in out.items()})

@@ -52,6 +52,7 @@ from .flight import (
     HoverState,
     TransitionController,
     WaterExitController,
+    airspeed,
     jax_tree_where,
 )
 from .gaits import CPGController
@@ -236,6 +237,16 @@ class Supervisor:
     def check_ctrl_dt(self, ctrl_dt: float):
         HoverController(self.dt).check_ctrl_dt(ctrl_dt)
 
+    @staticmethod
+    def with_wind(inputs: SupervisorInputs, wind_e) -> SupervisorInputs:
+        """``inputs`` whose level-flight and transition loops know the wind ``wind_e`` (3,) m/s
+        (an estimator's: ``Sensed`` hands its estimate over at every call)."""
+        if inputs.transition is None:
+            return inputs
+        tr = inputs.transition
+        return dataclasses.replace(inputs, transition=dataclasses.replace(
+            tr, level=dataclasses.replace(tr.level, wind_e=jnp.asarray(wind_e, tr.level.wind_e.dtype))))
+
     def _subs(self):
         return TransitionController(self.dt), VectoredController(), CPGController(self.dt)
 
@@ -282,7 +293,8 @@ class Supervisor:
                                  UNDER_SURFACE], TIME_OVER)
         # a level leg going wrong (too low, too slow) ends before its planned time: the pitch-up follows
         low = z < inputs.abort_height
-        slow = jnp.linalg.norm(state.velocity_b) < inputs.abort_speed
+        slow = (jnp.linalg.norm(state.velocity_b) if inputs.transition is None
+                else airspeed(inputs.transition.level, state, R)) < inputs.abort_speed
         time_over = t - cs.t_mode >= inputs.plan_times[k] - half
         abort = (mode == LEVEL) & (low | slow) & ~time_over
         why = jnp.where(abort, jnp.where(low, ABORT_LOW, ABORT_SLOW), why)
