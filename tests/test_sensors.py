@@ -300,18 +300,19 @@ def test_a_sustained_acceleration_does_not_tilt_the_attitude_estimate():
 
 def test_the_wind_is_estimated_from_the_pitot_and_zero_sideslip_in_wing_borne_flight():
     """Straight level flight at 20 m/s through the air, the nose 0.3 rad left of +x (into a wind of
-    (3, -4, 0) m/s it flies crabbed: zero sideslip), shipped sensors, 30 s: the pitot observes the
+    (3, -4, 0) m/s it flies crabbed: zero sideslip), shipped sensors with the air rows on, 30 s: the pitot observes the
     wind along the nose and the synthetic zero-sideslip row across it, so both components converge
     from zero (measured within 0.2 m/s after 10 s). At 6 m/s through the air (below
     wind_min_airspeed: a hover or a slow transition) neither row is used and the estimate stays at
     zero, its spread growing."""
     wind = jnp.asarray([3.0, -4.0, 0.0])
     env = make_environment(wind_e=tuple(float(w) for w in wind))
+    sp = replace(SP, estimator=replace(SP.estimator, wind_rows=jnp.asarray(1.0)))  # (shipped off: docs/campaign.md)
     t = jnp.asarray(T[:3000])
     f_b = jnp.asarray([0.0, 0.0, G])  # level, unaccelerated
 
     @jax.jit
-    def run(air_speed, key):
+    def run(sp, air_speed, key):
         psi = 0.3
         Rz = jnp.array([[jnp.cos(psi), -jnp.sin(psi), 0.0], [jnp.sin(psi), jnp.cos(psi), 0.0], [0.0, 0.0, 1.0]])
         v_e = Rz @ jnp.stack([air_speed, 0.0, 0.0]) + wind
@@ -321,19 +322,22 @@ def test_the_wind_is_estimated_from_the_pitot_and_zero_sideslip_in_wing_borne_fl
         def body(carry, xs):
             ss, est = carry
             state, tt = xs
-            ss, m = sensor_step(SP, ss, state, f_b, env, tt)
-            est, _ = estimate_state(SP, est, m, env, 1.0 / RATE, state)
+            ss, m = sensor_step(sp, ss, state, f_b, env, tt)
+            est, _ = estimate_state(sp, est, m, env, 1.0 / RATE, state)
             return (ss, est), (est.wind_e, jnp.diagonal(est.covariance)[15:])
         s0 = jax.tree.map(lambda x: x[0], states)
-        return jax.lax.scan(body, (sensor_init(SP, key), estimator_init(SP, s0)), (states, t))[1]
+        return jax.lax.scan(body, (sensor_init(sp, key), estimator_init(sp, s0)), (states, t))[1]
 
-    w_est, var = (np.asarray(a) for a in run(jnp.asarray(20.0), KEY))
+    w_est, var = (np.asarray(a) for a in run(sp, jnp.asarray(20.0), KEY))
     err = np.abs(w_est[:, :2] - np.asarray(wind[:2]))
     print("wind error m/s after 10 s", err[1000:].max(0), "end", w_est[-1])
     assert np.all(err[1000:] < 0.5) and np.all(w_est[:, 2] == 0.0)
     assert err[0].max() > 1.0  # (from zero: the first call's fix is not yet the wind)
-    w_slow, var_slow = (np.asarray(a) for a in run(jnp.asarray(6.0), KEY))
+    w_slow, var_slow = (np.asarray(a) for a in run(sp, jnp.asarray(6.0), KEY))
     assert np.all(w_slow == 0.0) and np.all(np.diff(var_slow[:, 0]) > 0)
+    # the shipped sensor file has the rows off (wind_rows = 0): the estimate stays zero at 20 m/s too
+    w_off, _ = (np.asarray(a) for a in run(SP, jnp.asarray(20.0), KEY))
+    assert np.all(w_off == 0.0)
 
 
 def test_estimator_takes_z_from_depth_under_water_and_x_y_z_from_the_gps_in_the_air():

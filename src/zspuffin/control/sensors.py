@@ -79,6 +79,7 @@ class EstimatorParams:
     sideslip_noise: jax.Array  # rad, the synthetic zero-sideslip row (as a velocity: times the airspeed)
     wind_min_airspeed: jax.Array  # m/s, the air rows are used above this pitot airspeed ...
     wind_max_pitch: jax.Array  # rad, ... and the zero-sideslip row only with the nose within this of the horizontal
+    wind_rows: jax.Array  # 1: the air rows are fused (the wind estimated), 0: not (the wind estimate stays zero)
 
 
 @pytree
@@ -425,7 +426,7 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
     h_air = jnp.zeros((2, N_ERROR), dtype).at[:, _V].set(jnp.stack([a_pitot, a_side]))
     h_air = h_air.at[:, _TH].set(jnp.stack([cross(a_pitot, v_air), cross(a_side, v_air)]))
     h_air = h_air.at[:, _W].set(-jnp.stack([a_pitot[:2], a_side[:2]]))
-    flying = meas.airspeed_valid & (meas.airspeed > ep.wind_min_airspeed)
+    flying = (ep.wind_rows > 0.5) & meas.airspeed_valid & (meas.airspeed > ep.wind_min_airspeed)
     nose_level = jnp.abs(R[2, 0]) < jnp.sin(ep.wind_max_pitch)
     r_air = jnp.stack([_held_variance(ep.airspeed_noise, params.pitot_rate, dt),
                        (ep.sideslip_noise * jnp.maximum(meas.airspeed, ep.wind_min_airspeed)) ** 2])
@@ -573,6 +574,8 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
                 v = sec.param(key, unit, minimum=0.0, exclusive_min=True)
             elif kind == "real":
                 v = sec.param(key, unit)
+            elif kind == "switch":
+                v = float(sec.param(key, unit, integer=True, minimum=0, maximum=1))
             elif kind == "position":
                 v = sec.param(key, unit, (3,)) - cg
             elif kind == "axis":
@@ -640,7 +643,8 @@ def _sensors_from_dict(raw, file, cg_datum, dtype):
                           ("airspeed_noise", "airspeed_noise", "m/s", "positive"),
                           ("sideslip_noise", "sideslip_noise", "rad", "positive"),
                           ("wind_min_airspeed", "wind_min_airspeed", "m/s", "positive"),
-                          ("wind_max_pitch", "wind_max_pitch", "rad", "positive")])
+                          ("wind_max_pitch", "wind_max_pitch", "rad", "positive"),
+                          ("wind_rows", "wind_rows", "-", "switch")])
     top.done()
     a = lambda x: jnp.asarray(x, dtype)
     est = EstimatorParams(**{k: a(v) for k, v in out.items()})
