@@ -575,6 +575,12 @@ def floating_side(state):
     return jnp.where(R[2, 2] < INVERTED_BELLY_COS, -1.0, 1.0).astype(state.velocity_b.dtype)
 
 
+def heading_after_exit(heading, side):
+    """The hover heading after a water exit begun at ``heading`` from ``side``: from its back the
+    belly ends facing the other way, so pi more."""
+    return heading + jnp.where(side < 0, jnp.pi, 0.0)
+
+
 @dataclasses.dataclass(frozen=True)
 class WaterExitController:
     """Belly-sitter water exit (the paper's take-off from the surface), then hover.
@@ -614,7 +620,7 @@ class WaterExitController:
         target = jnp.where(switch, state.position_e + jnp.stack([0.0, 0.0, 1.0]) * inputs.climb, cs.target)
         t_hand = jnp.where(switch, t, cs.t_handover)
         hover_in = dataclasses.replace(inputs.hover, times=inputs.hover.times[:1], positions=target[None, :],
-                                       heading=inputs.hover.heading + jnp.where(side < 0, jnp.pi, 0.0))
+                                       heading=heading_after_exit(inputs.hover.heading, side))
         hs_new, u_hover = HoverController(self.dt)(hover_in, cs.hover, t, state)
         hs = jax_tree_where(phase == 1, hs_new, cs.hover)
         # phase 0: the rotors point up (tilt = pi/2 - nose-up pitch, at most the extreme tilt) and

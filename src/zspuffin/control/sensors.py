@@ -334,12 +334,15 @@ def estimate_state(params: SensorParams, est: EstimatorState, meas: Measurements
                    actuators: State):
     """Advance the estimate by dt with the held measurements; returns (estimator state, State).
 
-    An error-state (multiplicative) extended Kalman filter of 15 states (docs/sensors.md):
-    position, velocity, attitude error (inertial axes), gyro bias and accelerometer bias.
+    An error-state (multiplicative) extended Kalman filter of 17 states (docs/sensors.md):
+    position, velocity, attitude error (inertial axes), gyro bias, accelerometer bias and the
+    horizontal wind (a random walk; observed only by the air rows, with ``wind_rows`` = 1).
     Prediction: strapdown integration of the bias-corrected gyro and accelerometer, covariance
     ``P = F P F^T + Q`` with the estimator section's noise densities. Corrections, one scalar row
-    at a time (the GPS's gated at ``innovation_gate`` standard deviations of their innovation):
-    the GPS position (antenna lever arm) and velocity at each new fix; the height from the depth
+    at a time (the GPS's and the air rows gated at ``innovation_gate`` standard deviations of
+    their innovation): the GPS position (antenna lever arm) and velocity at each new fix; with
+    ``wind_rows`` = 1 and the pitot above ``wind_min_airspeed``, its airspeed and (the nose within
+    ``wind_max_pitch`` of level) zero sideslip; the height from the depth
     sensor while it reads more than ``depth_wet_depth`` (the mean surface taken at 0), else from
     the barometer while it reads above ``-baro_wet_altitude`` (not innovation-gated: a refused
     height would never be corrected again); and, only while the GPS is not

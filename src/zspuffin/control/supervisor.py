@@ -53,6 +53,7 @@ from .flight import (
     TransitionController,
     WaterExitController,
     airspeed,
+    heading_after_exit,
     jax_tree_where,
 )
 from .gaits import CPGController
@@ -243,9 +244,7 @@ class Supervisor:
         (an estimator's: ``Sensed`` hands its estimate over at every call)."""
         if inputs.transition is None:
             return inputs
-        tr = inputs.transition
-        return dataclasses.replace(inputs, transition=dataclasses.replace(
-            tr, level=dataclasses.replace(tr.level, wind_e=jnp.asarray(wind_e, tr.level.wind_e.dtype))))
+        return dataclasses.replace(inputs, transition=TransitionController.with_wind(inputs.transition, wind_e))
 
     def _subs(self):
         return TransitionController(self.dt), VectoredController(), CPGController(self.dt)
@@ -336,7 +335,7 @@ class Supervisor:
         sink = jnp.where(new_mode == WATER_ENTRY, inputs.descent_rate * (t - t_mode), 0.0)
         sp = target - jnp.stack([0.0, 0.0, 1.0]) * sink
         # after an exit from the back, the belly faces the other way: the heading held from then is turned by pi
-        flown = exit_in.hover.heading + jnp.where(es.side < 0, jnp.pi, 0.0)
+        flown = heading_after_exit(exit_in.hover.heading, es.side)
         hover_in = dataclasses.replace(exit_in.hover, times=exit_in.hover.times[:1], positions=sp[None, :],
                                        heading=flown)
         hs_new, u_hover = HoverController(self.dt)(hover_in, hover_state, t, state)
